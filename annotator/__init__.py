@@ -1,0 +1,1 @@
+"""Exchange with annotation tools (CVAT, COCO, Label Studio)."""

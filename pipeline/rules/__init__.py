@@ -1,0 +1,1 @@
+"""The paper's rules as pure functions; every consumer imports them from here."""

@@ -1,0 +1,1 @@
+"""Data contracts of EndoCausal: vocabularies, pydantic records, Arrow schemas, versions."""

@@ -1,0 +1,130 @@
+"""Closed vocabularies of the EndoCausal dataset (SPEC §3). Every table stores their string values."""
+from __future__ import annotations
+
+from enum import StrEnum
+
+
+class Organ(StrEnum):
+    ESOPHAGUS = "esophagus"
+    COLON = "colon"
+
+
+class LesionClass(StrEnum):
+    """Classes of the lesion memory and the episode report (SPEC §3.10, §3.13)."""
+
+    POLYP = "polyp"
+    ULCER = "ulcer"
+    STENOSIS = "stenosis"
+
+
+class InstanceClass(StrEnum):
+    """Classes of reviewed instance annotations; ``lumen`` is the auxiliary target lumen."""
+
+    STENOSIS = "stenosis"
+    POLYP = "polyp"
+    ULCER = "ulcer"
+    LUMEN = "lumen"
+
+
+class EventType(StrEnum):
+    """Episode events, in the order a valid timeline has them (SPEC §3.5)."""
+
+    USABLE_VIEW = "usable_view"
+    STENOSIS_CONFIRMATION = "stenosis_confirmation"
+    RECONSTRUCTION_START = "reconstruction_start"
+    STENOSIS_ENTRY = "stenosis_entry"
+    DISTAL_END_CONFIRMATION = "distal_end_confirmation"
+    RECONSTRUCTION_STOP = "reconstruction_stop"
+    TERMINATION = "termination"
+    RECOVERY = "recovery"  # an interval, anywhere after the usable-view boundary
+
+
+class RecoveryKind(StrEnum):
+    WALL_PROXIMITY = "wall_proximity"
+    POOR_VISIBILITY = "poor_visibility"
+
+
+class Termination(StrEnum):
+    COMPLETE = "complete"
+    INCOMPLETE = "incomplete"
+
+
+class NavigationState(StrEnum):
+    """n_k (SPEC §3.6)."""
+
+    EXPLORE_LUMEN = "explore_lumen"
+    ALIGN_STENOSIS = "align_stenosis"
+    PREPARE_STENOSIS_ENTRY = "prepare_stenosis_entry"
+    TRAVERSE_STENOSIS = "traverse_stenosis"
+    CONFIRM_STENOSIS_END = "confirm_stenosis_end"
+    COMPLETED = "completed"
+    TERMINATED = "terminated"
+
+
+class MotionAction(StrEnum):
+    """a_k, the 11 discrete motion actions (SPEC §3.7)."""
+
+    UP = "up"
+    DOWN = "down"
+    LEFT = "left"
+    RIGHT = "right"
+    UP_LEFT = "up_left"
+    UP_RIGHT = "up_right"
+    DOWN_LEFT = "down_left"
+    DOWN_RIGHT = "down_right"
+    FORWARD = "forward"
+    BACKWARD = "backward"
+    STOP = "stop"
+
+
+class ReconstructionAction(StrEnum):
+    """The auxiliary reconstruction command (SPEC §3.8)."""
+
+    NO_CHANGE = "no_change"
+    ACTIVATE_3D = "activate_3d"
+    DEACTIVATE_3D = "deactivate_3d"
+
+
+class ReconstructionState(StrEnum):
+    ON = "ON"
+    OFF = "OFF"
+
+
+class SafetyConstraint(StrEnum):
+    """c_k (SPEC §3.9)."""
+
+    NONE = "none"
+    AVOID_POLYP_CONTACT = "avoid_polyp_contact"
+    KEEP_WALL_CLEARANCE = "keep_wall_clearance"
+    WITHDRAW_POOR_VISIBILITY = "withdraw_poor_visibility"
+
+
+class OpeningShape(StrEnum):
+    """Episode-level qualitative opening class, or ``not observable`` per step (SPEC §3.11)."""
+
+    CIRCULAR = "circular"
+    ELLIPTICAL = "elliptical"
+    SLIT_LIKE = "slit-like"
+    CRESCENT = "crescent"
+    IRREGULAR = "irregular"
+    NOT_OBSERVABLE = "not observable"
+
+
+OPENING_SHAPE_CLASSES: tuple[OpeningShape, ...] = tuple(
+    s for s in OpeningShape if s is not OpeningShape.NOT_OBSERVABLE
+)
+
+
+class TargetSource(StrEnum):
+    """Where a motion-action label came from (SPEC §3.7)."""
+
+    STENOSIS = "stenosis"
+    LUMEN = "lumen"
+    TELEOP = "teleop"
+
+
+class ReviewStatus(StrEnum):
+    ACCEPTED = "accepted"
+    EDITED = "edited"
+    ADDED = "added"
+    DELETED = "deleted"
