@@ -1,0 +1,80 @@
+"""The closed-loop phantom: a tip state, motor commands in, rendered observations out.
+
+The same object serves the sample writer (driven by the scripted teleoperator) and,
+later, the robot-trial stage (driven by a policy through the canonical motor commands).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.config import MotorParams, PhantomParams
+from pipeline.phantom.anatomy import DS_MM, N_THETA, Anatomy
+from pipeline.phantom.camera import MIN_WALL_GAP_MM, CameraModel, Pose, TipState, apply_motor_command, tip_pose
+from pipeline.phantom.render import RenderResult, Scene, render
+from pipeline.rules.motor_command import MotorCommand
+
+CONTACT_LOOKAHEAD_MM = 3.0  # wall within this far ahead of the tip counts for clearance
+
+
+@dataclass(frozen=True)
+class Observation:
+    frame_index: int
+    state: TipState
+    pose: Pose
+    render: RenderResult
+    wall_clearance_mm: float   # tip to the nearest wall point around it
+    polyp_clearance_mm: float  # tip to the nearest polyp surface (inf without polyps)
+    wall_contact: bool
+    polyp_contact: bool
+
+
+def _polyp_surface(anatomy: Anatomy) -> np.ndarray:
+    """World points on every polyp's surface (for contact distances)."""
+    points = []
+    for p in anatomy.polyps:
+        for s in np.linspace(p.s_mm - p.radius_mm, p.s_mm + p.radius_mm, 9):
+            c, _, n, b = anatomy.frame_at(s)
+            for dth in np.linspace(-1, 1, 9) * p.radius_mm / anatomy.normal_radius_mm:
+                th = p.theta + dth
+                r = float(anatomy.radius_at(s, th))
+                points.append(c + r * (np.cos(th) * n + np.sin(th) * b))
+    return np.asarray(points).reshape(-1, 3)
+
+
+class PhantomSimulator:
+    """A phantom, an endoscope at its entrance, and the physics of one step."""
+
+    def __init__(self, anatomy: Anatomy, camera: CameraModel, phantom: PhantomParams, motors: MotorParams,
+                 start: TipState, noise_seed: int):
+        self.anatomy, self.motors = anatomy, motors
+        self.scene = Scene(anatomy, camera, phantom)
+        self.state = start
+        self.frame_index = 0
+        self._noise_seed = noise_seed
+        self._polyp_points = _polyp_surface(anatomy)
+
+    def observe(self, haze: float = 0.0) -> Observation:
+        """Render the current frame and measure the tip's clearances."""
+        pose = tip_pose(self.state, self.anatomy, self.motors)
+        frame = render(self.scene, pose, self.state.s_mm, self._noise_seed * 100_003 + self.frame_index, haze)
+        wall = self._wall_clearance(pose)
+        polyp = (float(np.min(np.linalg.norm(self._polyp_points - pose.position, axis=1)))
+                 if len(self._polyp_points) else float("inf"))
+        return Observation(self.frame_index, self.state, pose, frame, wall, polyp,
+                           wall <= MIN_WALL_GAP_MM + 1e-6, polyp <= MIN_WALL_GAP_MM)
+
+    def step(self, command: MotorCommand) -> None:
+        """Execute one frame's motor command."""
+        self.state = apply_motor_command(self.state, command, self.anatomy, self.motors)
+        self.frame_index += 1
+
+    def _wall_clearance(self, pose: Pose) -> float:
+        rows = np.arange(self.anatomy.row(self.state.s_mm), self.anatomy.row(self.state.s_mm + CONTACT_LOOKAHEAD_MM) + 1)
+        theta = np.linspace(-np.pi, np.pi, N_THETA, endpoint=False)
+        r = self.anatomy.radius[rows]
+        u, v = pose.lateral_mm
+        ds = rows * DS_MM - self.state.s_mm
+        dist = np.sqrt((r * np.cos(theta) - u) ** 2 + (r * np.sin(theta) - v) ** 2 + ds[:, None] ** 2)
+        return float(dist.min())
