@@ -1,4 +1,5 @@
 """Throughput benchmarks: numbers for the README, never asserted by tests."""
+
 from __future__ import annotations
 
 import time

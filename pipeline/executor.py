@@ -3,6 +3,7 @@
 One setting, ``executor.workers`` in params.yaml, decides the parallelism of every
 per-episode stage. ``workers == 1`` runs in-process (simplest to debug and profile).
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -15,9 +16,7 @@ T = TypeVar("T")
 R = TypeVar("R")
 
 
-def map_episodes(
-    fn: Callable[[T], R], items: Sequence[T] | Iterable[T], workers: int, desc: str
-) -> Iterator[R]:
+def map_episodes(fn: Callable[[T], R], items: Sequence[T] | Iterable[T], workers: int, desc: str) -> Iterator[R]:
     """Yield ``fn(item)`` for each item, in order, over ``workers`` processes.
 
     ``fn`` must be a module-level function (it is pickled to the workers). A progress bar

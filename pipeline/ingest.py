@@ -6,6 +6,7 @@ A recording is a directory ``RAW_ROOT/<recording_id>/`` holding ``video.mp4``,
 problems are raised together and nothing is written. Otherwise ``manifest.parquet``,
 ``recordings.parquet`` and ``frames.parquet`` replace the output directory in one rename.
 """
+
 from __future__ import annotations
 
 import csv
@@ -189,9 +190,7 @@ def video_problems(path: Path, metadata: RecordingMetadata | None, expected_fps:
         problems.append(f"frame {index} is {width}x{height}, frame 0 is {probe.size[0]}x{probe.size[1]}")
     if metadata is not None:
         if probe.decoded_frames != metadata.frame_count:
-            problems.append(
-                f"{probe.decoded_frames} frames decoded, metadata.frame_count is {metadata.frame_count}"
-            )
+            problems.append(f"{probe.decoded_frames} frames decoded, metadata.frame_count is {metadata.frame_count}")
         if probe.size is not None and probe.size != (metadata.width, metadata.height):
             problems.append(
                 f"decoded resolution is {probe.size[0]}x{probe.size[1]}, "
@@ -200,9 +199,7 @@ def video_problems(path: Path, metadata: RecordingMetadata | None, expected_fps:
     return problems
 
 
-def load_commands(
-    path: Path, recording_id: str, frame_count: int | None
-) -> tuple[list[FrameRecord], list[str]]:
+def load_commands(path: Path, recording_id: str, frame_count: int | None) -> tuple[list[FrameRecord], list[str]]:
     """Parse ``commands.csv``: one valid FrameRecord per frame, frame_index 0..N-1 in order."""
     if not path.is_file():
         return [], [f"missing {COMMANDS}"]

@@ -2,6 +2,7 @@
 
 The simulator writes it, ingest reads it; both take the names from here.
 """
+
 from __future__ import annotations
 
 from schemas.records import RawFileKind
@@ -13,5 +14,11 @@ RAW_FILES: dict[str, RawFileKind] = {
     METADATA: RawFileKind.METADATA,
 }
 COMMAND_COLUMNS = (
-    "frame_index", "timestamp_s", "action", "motor_yaw", "motor_pitch", "motor_axial_a", "motor_axial_b",
+    "frame_index",
+    "timestamp_s",
+    "action",
+    "motor_yaw",
+    "motor_pitch",
+    "motor_axial_a",
+    "motor_axial_b",
 )

@@ -1,4 +1,5 @@
 """Arrow schemas derived from the pydantic records, so tables can never drift from the models."""
+
 from __future__ import annotations
 
 import types

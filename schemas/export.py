@@ -1,4 +1,5 @@
 """Export the record models as JSON Schema files for auditors and external tools."""
+
 from __future__ import annotations
 
 import json

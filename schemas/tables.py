@@ -5,6 +5,7 @@ columns in vocabulary order) and written atomically with zstd compression and no
 so the same rows always give the same file. Row numbers in errors are 0-based: positions
 in the input when writing, in the file when reading.
 """
+
 from __future__ import annotations
 
 import functools
@@ -90,9 +91,7 @@ def _check_schema(path: Path, found: pa.Schema, model: type[Record]) -> None:
         if field.name not in found.names:
             problems.append(f"missing column '{field.name}' ({field.type})")
         elif _canonical(found.field(field.name).type) != _canonical(field.type):
-            problems.append(
-                f"column '{field.name}' has type {found.field(field.name).type}, expected {field.type}"
-            )
+            problems.append(f"column '{field.name}' has type {found.field(field.name).type}, expected {field.type}")
     problems += [f"extra column '{name}'" for name in found.names if name not in expected.names]
     if problems:
         contract = f"{model.SCHEMA_NAME} {model.SCHEMA_VERSION}"

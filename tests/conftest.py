@@ -1,4 +1,5 @@
 """Shared fixtures: small but real raw recordings in the lab layout."""
+
 from __future__ import annotations
 
 from collections.abc import Callable

@@ -1,4 +1,5 @@
 """End to end: the DVC DAG on a tiny sample, in a copy of the working tree (slow)."""
+
 from __future__ import annotations
 
 import os
@@ -26,8 +27,13 @@ def _run(args: list[str], cwd: Path) -> str:
 def project(tmp_path_factory) -> Path:
     """The project's files (tracked and new, not ignored) in a fresh git repository."""
     dest = tmp_path_factory.mktemp("project")
-    files = subprocess.run(["git", "ls-files", "--cached", "--others", "--exclude-standard", "-z"], cwd=ROOT,
-                           capture_output=True, text=True, check=True).stdout.split("\0")
+    files = subprocess.run(
+        ["git", "ls-files", "--cached", "--others", "--exclude-standard", "-z"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.split("\0")
     for name in filter(None, files):
         if (ROOT / name).is_file() and not name.startswith("data/"):
             (dest / name).parent.mkdir(parents=True, exist_ok=True)
@@ -35,8 +41,11 @@ def project(tmp_path_factory) -> Path:
     params = yaml.safe_load((dest / "params.yaml").read_text())
     params["sample"].update(recordings=2, width=96, height=80)
     (dest / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
-    for args in (["git", "init", "-q"], ["git", "add", "-A"],
-                 ["git", "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "copy"]):
+    for args in (
+        ["git", "init", "-q"],
+        ["git", "add", "-A"],
+        ["git", "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "copy"],
+    ):
         _run(args, dest)
     return dest
 

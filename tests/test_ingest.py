@@ -1,4 +1,5 @@
 """Ingest stage: valid recordings become tables; every kind of broken recording is named."""
+
 from __future__ import annotations
 
 import hashlib
@@ -60,9 +61,7 @@ def _unknown_action(lines: list[str]) -> list[str]:
     return [*lines[:4], ",".join(fields), *lines[5:]]
 
 
-def test_valid_recordings_ingest(
-    raw_root: Path, write_recording: Writer, params: Params, tmp_path: Path
-) -> None:
+def test_valid_recordings_ingest(raw_root: Path, write_recording: Writer, params: Params, tmp_path: Path) -> None:
     write_recording("r01", organ="esophagus")
     write_recording("r00", frames=9)
     parallel = params.model_copy(update={"executor": ExecutorParams(workers=2)})
@@ -72,9 +71,7 @@ def test_valid_recordings_ingest(
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == sorted(OUTPUTS)
     manifest = read_records(tmp_path / "out" / "manifest.parquet", ManifestEntry)
     names = ("commands.csv", "metadata.json", "video.mp4")
-    assert [(m.recording_id, m.path) for m in manifest] == [
-        (r, f"{r}/{n}") for r in ("r00", "r01") for n in names
-    ]
+    assert [(m.recording_id, m.path) for m in manifest] == [(r, f"{r}/{n}") for r in ("r00", "r01") for n in names]
     for entry in manifest:
         data = (raw_root / entry.path).read_bytes()
         assert entry.sha256 == hashlib.sha256(data).hexdigest()
@@ -163,9 +160,7 @@ def test_broken_recording_fails_and_keeps_output(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "raw"]
 
 
-def test_all_broken_recordings_reported_together(
-    raw_root: Path, write_recording: Writer, params: Params
-) -> None:
+def test_all_broken_recordings_reported_together(raw_root: Path, write_recording: Writer, params: Params) -> None:
     for rid in ("r00", "r01", "r02"):
         write_recording(rid)
     (raw_root / "r00" / "metadata.json").unlink()
@@ -185,9 +180,7 @@ def test_empty_raw_root_is_an_error(raw_root: Path, params: Params) -> None:
         ingest(raw_root, raw_root.parent / "out", params)
 
 
-def test_unexpected_file_in_recording(
-    raw_root: Path, write_recording: Writer, params: Params
-) -> None:
+def test_unexpected_file_in_recording(raw_root: Path, write_recording: Writer, params: Params) -> None:
     (write_recording("r00") / "notes.txt").write_text("x")
     with pytest.raises(IngestError, match=r"recording r00 \(.*notes.txt\): unexpected file"):
         ingest(raw_root, raw_root.parent / "out", params)

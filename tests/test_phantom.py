@@ -1,4 +1,5 @@
 """The phantom simulator's geometry, camera mapping, opening shapes and determinism."""
+
 from __future__ import annotations
 
 import cv2
@@ -27,7 +28,7 @@ def _view(anatomy, state):
 
 def _world_points(pose, depth):
     """Unproject a z-depth map to world coordinates (H, W, 3)."""
-    v, u = np.mgrid[0:CAMERA.height, 0:CAMERA.width]
+    v, u = np.mgrid[0 : CAMERA.height, 0 : CAMERA.width]
     cam = np.stack([(u - CAMERA.cx) / CAMERA.fx * depth, (v - CAMERA.cy) / CAMERA.fy * depth, depth], -1)
     return cam @ pose.rotation.T + pose.position
 
@@ -77,7 +78,9 @@ def _centroid(mask):
     return xs.mean() - (mask.shape[1] - 1) / 2, ys.mean() - (mask.shape[0] - 1) / 2
 
 
-@pytest.mark.parametrize("action", [a for a in MotionAction if a not in (MotionAction.FORWARD, MotionAction.BACKWARD, MotionAction.STOP)])
+@pytest.mark.parametrize(
+    "action", [a for a in MotionAction if a not in (MotionAction.FORWARD, MotionAction.BACKWARD, MotionAction.STOP)]
+)
 def test_steering_moves_the_view_as_the_mapping_says(action):
     anatomy = _anatomy(Organ.ESOPHAGUS, polyps=0)
     start = TipState(anatomy.stenosis.entry_mm - 30.0)

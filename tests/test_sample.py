@@ -1,4 +1,5 @@
 """Scripted episodes and the sample writer's raw layout."""
+
 from __future__ import annotations
 
 import csv
@@ -17,9 +18,15 @@ from pipeline.rules.motor_command import motor_command
 from schemas.records import RecordingMetadata
 from schemas.vocab import OPENING_SHAPE_CLASSES, EventType, MotionAction, OpeningShape, Organ, Termination
 
-REQUIRED_ORDER = [EventType.USABLE_VIEW, EventType.STENOSIS_CONFIRMATION, EventType.RECONSTRUCTION_START,
-                  EventType.STENOSIS_ENTRY, EventType.DISTAL_END_CONFIRMATION, EventType.RECONSTRUCTION_STOP,
-                  EventType.TERMINATION]
+REQUIRED_ORDER = [
+    EventType.USABLE_VIEW,
+    EventType.STENOSIS_CONFIRMATION,
+    EventType.RECONSTRUCTION_START,
+    EventType.STENOSIS_ENTRY,
+    EventType.DISTAL_END_CONFIRMATION,
+    EventType.RECONSTRUCTION_STOP,
+    EventType.TERMINATION,
+]
 
 
 def tiny_params(**sample) -> Params:
@@ -42,10 +49,13 @@ def _check_timeline(events, n_frames):
             assert usable < e.frame_index <= e.end_frame_index < n_frames
 
 
-@pytest.mark.parametrize("organ, fraction, outcome", [
-    (Organ.ESOPHAGUS, 0.0, Termination.COMPLETE),
-    (Organ.COLON, 1.0, Termination.INCOMPLETE),
-])
+@pytest.mark.parametrize(
+    "organ, fraction, outcome",
+    [
+        (Organ.ESOPHAGUS, 0.0, Termination.COMPLETE),
+        (Organ.COLON, 1.0, Termination.INCOMPLETE),
+    ],
+)
 def test_scripted_episode_runs_through_the_phases(organ, fraction, outcome):
     params = tiny_params(incomplete_fraction=fraction, recovery_probability=1.0)
     episode = simulate_episode(RecordingSpec("t", organ, OpeningShape.ELLIPTICAL, 1, 1, seed=5), params)
@@ -54,7 +64,7 @@ def test_scripted_episode_runs_through_the_phases(organ, fraction, outcome):
     _check_timeline(episode.events, n)
     termination = [e for e in episode.events if e.event_type is EventType.TERMINATION][0]
     assert termination.termination is outcome
-    assert all(a is MotionAction.STOP for a in episode.actions[termination.frame_index:])
+    assert all(a is MotionAction.STOP for a in episode.actions[termination.frame_index :])
     recoveries = [e for e in episode.events if e.event_type is EventType.RECOVERY]
     assert recoveries, "a recovery segment was planned"
     for r in recoveries:
@@ -69,8 +79,11 @@ def test_sample_specs_cover_both_organs_and_all_shapes():
 
 
 def _tree_digest(root: Path) -> dict[str, str]:
-    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(root.rglob("*")) if p.is_file()}
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
 
 
 @pytest.fixture(scope="module")

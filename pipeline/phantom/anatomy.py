@@ -5,6 +5,7 @@ The wall radius r(s, theta) is tabulated on a regular grid and holds every shape
 haustral folds (colon), the stenosis with its opening cross-section, raised polyps and
 shallow ulcers. The albedo texture lives on the same (s, theta) grid.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -15,12 +16,12 @@ import numpy as np
 from pipeline.config import OrganParams, PhantomParams
 from schemas.vocab import OpeningShape, Organ
 
-DS_MM = 0.5          # radius-table and centreline sampling along s
-N_THETA = 256        # radius-table samples around the circumference
-TEX_DS_MM = 0.25     # texture resolution along s
-TEX_N_THETA = 512    # texture resolution around the circumference
-START_MM = 8.0       # where the endoscope tip starts
-STENOSIS_AT = 0.58   # stenosis centre as a fraction of the phantom length
+DS_MM = 0.5  # radius-table and centreline sampling along s
+N_THETA = 256  # radius-table samples around the circumference
+TEX_DS_MM = 0.25  # texture resolution along s
+TEX_N_THETA = 512  # texture resolution around the circumference
+START_MM = 8.0  # where the endoscope tip starts
+STENOSIS_AT = 0.58  # stenosis centre as a fraction of the phantom length
 
 
 @dataclass(frozen=True)
@@ -61,14 +62,14 @@ class Anatomy:
     organ: Organ
     normal_radius_mm: float
     length_mm: float
-    centre: np.ndarray      # (n, 3) centreline points, world mm
-    tangent: np.ndarray     # (n, 3) unit tangents T
-    normal: np.ndarray      # (n, 3) parallel-transported N (image right at zero bend)
-    binormal: np.ndarray    # (n, 3) B = T x N (image down at zero bend)
-    radius: np.ndarray      # (n, N_THETA) wall radius table
-    radius_ds: np.ndarray   # (n, N_THETA) d r / d s
+    centre: np.ndarray  # (n, 3) centreline points, world mm
+    tangent: np.ndarray  # (n, 3) unit tangents T
+    normal: np.ndarray  # (n, 3) parallel-transported N (image right at zero bend)
+    binormal: np.ndarray  # (n, 3) B = T x N (image down at zero bend)
+    radius: np.ndarray  # (n, N_THETA) wall radius table
+    radius_ds: np.ndarray  # (n, N_THETA) d r / d s
     radius_dtheta: np.ndarray  # (n, N_THETA) d r / d theta
-    albedo: np.ndarray      # (n_tex, TEX_N_THETA, 3) float32 linear RGB
+    albedo: np.ndarray  # (n_tex, TEX_N_THETA, 3) float32 linear RGB
     polyps: tuple[Polyp, ...]
     ulcers: tuple[Ulcer, ...]
     stenosis: Stenosis
@@ -153,10 +154,13 @@ def _smooth_noise(rng: np.random.Generator, shape: tuple[int, int], cells: tuple
     coarse = rng.uniform(-1, 1, size=(cells[0] + 3, cells[1])).astype(np.float32)
     coarse = np.concatenate([coarse[:, -2:], coarse, coarse[:, :2]], axis=1)
     scale_x = shape[1] / cells[1]
-    big = cv2.resize(coarse, (int(round(coarse.shape[1] * scale_x)), shape[0] + int(3 * shape[0] / cells[0])),
-                     interpolation=cv2.INTER_CUBIC)
+    big = cv2.resize(
+        coarse,
+        (int(round(coarse.shape[1] * scale_x)), shape[0] + int(3 * shape[0] / cells[0])),
+        interpolation=cv2.INTER_CUBIC,
+    )
     pad = int(round(2 * scale_x))
-    return big[: shape[0], pad: pad + shape[1]]
+    return big[: shape[0], pad : pad + shape[1]]
 
 
 def _centreline(length: float, curvature_deg_per_100mm: float, rng: np.random.Generator):
@@ -181,8 +185,9 @@ def _centreline(length: float, curvature_deg_per_100mm: float, rng: np.random.Ge
     return s, centre, tangent, normal, binormal
 
 
-def build_anatomy(organ: Organ, shape: OpeningShape, n_polyps: int, n_ulcers: int,
-                  params: PhantomParams, rng: np.random.Generator) -> Anatomy:
+def build_anatomy(
+    organ: Organ, shape: OpeningShape, n_polyps: int, n_ulcers: int, params: PhantomParams, rng: np.random.Generator
+) -> Anatomy:
     """A random phantom of one organ with the given opening shape and lesion counts."""
     op: OrganParams = getattr(params, organ.value)
     r0 = op.radius_mm
@@ -200,8 +205,9 @@ def build_anatomy(organ: Organ, shape: OpeningShape, n_polyps: int, n_ulcers: in
         radius *= 1 + 0.035 * np.cos(7 * TH + rng.uniform(0, 2 * np.pi))
 
     st_s = STENOSIS_AT * op.length_mm
-    stenosis = Stenosis(st_s, params.stenosis_length_mm, shape,
-                        opening_profile(shape, params.stenosis_radius_fraction * r0, rng))
+    stenosis = Stenosis(
+        st_s, params.stenosis_length_mm, shape, opening_profile(shape, params.stenosis_radius_fraction * r0, rng)
+    )
     ramp = 0.6 * params.stenosis_length_mm
     x = np.clip((np.abs(s - st_s) - params.stenosis_length_mm / 2) / ramp, 0, 1)
     blend = (1 - x * x * (3 - 2 * x))[:, None]  # 1 inside the stenosis, smooth shoulders
@@ -218,9 +224,14 @@ def build_anatomy(organ: Organ, shape: OpeningShape, n_polyps: int, n_ulcers: in
         d = np.hypot(S - p.s_mm, r0 * _wrap(TH - p.theta)) / p.radius_mm
         radius -= np.where(d < 1, p.height_mm * np.clip(1 - d * d, 0, 1) ** 0.6, 0.0)  # a sessile dome
     ulcers = tuple(
-        Ulcer(rng.uniform(0.25, 0.5) * op.length_mm, rng.uniform(-np.pi, np.pi),
-              rng.uniform(*params.ulcer_radius_mm), rng.uniform(*params.ulcer_radius_mm) * 0.8)
-        for _ in range(n_ulcers))
+        Ulcer(
+            rng.uniform(0.25, 0.5) * op.length_mm,
+            rng.uniform(-np.pi, np.pi),
+            rng.uniform(*params.ulcer_radius_mm),
+            rng.uniform(*params.ulcer_radius_mm) * 0.8,
+        )
+        for _ in range(n_ulcers)
+    )
     for u in ulcers:
         d2 = ((S - u.s_mm) / u.radius_s_mm) ** 2 + (r0 * _wrap(TH - u.theta) / u.radius_theta_mm) ** 2
         radius += np.where(d2 < 1, u.depth_mm * (1 - d2), 0.0)
@@ -229,15 +240,36 @@ def build_anatomy(organ: Organ, shape: OpeningShape, n_polyps: int, n_ulcers: in
     radius_ds = np.gradient(radius, DS_MM, axis=0)
     radius_dtheta = (np.roll(radius, -1, axis=1) - np.roll(radius, 1, axis=1)) / (2 * 2 * np.pi / N_THETA)
     albedo = _albedo(organ, op.length_mm, r0, polyps, ulcers, stenosis, rng)
-    return Anatomy(organ, r0, op.length_mm, centre, tangent, normal, binormal, radius,
-                   radius_ds, radius_dtheta, albedo, polyps, ulcers, stenosis)
+    return Anatomy(
+        organ,
+        r0,
+        op.length_mm,
+        centre,
+        tangent,
+        normal,
+        binormal,
+        radius,
+        radius_ds,
+        radius_dtheta,
+        albedo,
+        polyps,
+        ulcers,
+        stenosis,
+    )
 
 
 _BASE_COLOUR = {Organ.ESOPHAGUS: (0.86, 0.62, 0.58), Organ.COLON: (0.90, 0.56, 0.44)}
 
 
-def _albedo(organ: Organ, length: float, r0: float, polyps: tuple[Polyp, ...], ulcers: tuple[Ulcer, ...],
-            stenosis: Stenosis, rng: np.random.Generator) -> np.ndarray:
+def _albedo(
+    organ: Organ,
+    length: float,
+    r0: float,
+    polyps: tuple[Polyp, ...],
+    ulcers: tuple[Ulcer, ...],
+    stenosis: Stenosis,
+    rng: np.random.Generator,
+) -> np.ndarray:
     """Mucosa albedo on the (s, theta) texture grid: noise, vessels, lesions."""
     n_s = int(length / TEX_DS_MM) + 1
     shape = (n_s, TEX_N_THETA)
@@ -259,14 +291,20 @@ def _albedo(organ: Organ, length: float, r0: float, polyps: tuple[Polyp, ...], u
             pts.append(pts[-1] + step_mm * np.array([np.cos(heading) * px_per_mm_theta, np.sin(heading) / TEX_DS_MM]))
         poly = np.rint(np.array(pts)).astype(np.int32)
         for shift in (-TEX_N_THETA, 0, TEX_N_THETA):  # draw across the theta seam
-            cv2.polylines(vessels, [poly + np.array([shift, 0], np.int32)], False, int(rng.integers(90, 255)),
-                          thickness=int(rng.integers(1, 3)), lineType=cv2.LINE_AA)
+            cv2.polylines(
+                vessels,
+                [poly + np.array([shift, 0], np.int32)],
+                False,
+                int(rng.integers(90, 255)),
+                thickness=int(rng.integers(1, 3)),
+                lineType=cv2.LINE_AA,
+            )
     v = cv2.GaussianBlur(vessels, (3, 3), 0).astype(np.float32)[..., None] / 255.0
     tex = tex * (1 - 0.45 * v) + np.array([0.55, 0.18, 0.25], np.float32) * 0.45 * v
 
     s = (np.arange(n_s) * TEX_DS_MM)[:, None]
     th = np.linspace(-np.pi, np.pi, TEX_N_THETA, endpoint=False)[None, :]
-    fibrotic = np.exp(-((s - stenosis.s_mm) / (stenosis.length_mm * 0.7)) ** 2)[..., None]
+    fibrotic = np.exp(-(((s - stenosis.s_mm) / (stenosis.length_mm * 0.7)) ** 2))[..., None]
     tex = tex * (1 - 0.35 * fibrotic) + np.array([0.93, 0.80, 0.76], np.float32) * 0.35 * fibrotic
     for p in polyps:
         d = np.hypot(s - p.s_mm, r0 * _wrap(th - p.theta)) / p.radius_mm
@@ -274,7 +312,7 @@ def _albedo(organ: Organ, length: float, r0: float, polyps: tuple[Polyp, ...], u
         tex = tex * (1 - w) + np.array([0.92, 0.42, 0.36], np.float32) * (1 + 0.1 * fine[..., None]) * w
     for u in ulcers:
         d = np.sqrt(((s - u.s_mm) / u.radius_s_mm) ** 2 + (r0 * _wrap(th - u.theta) / u.radius_theta_mm) ** 2)
-        rim = np.exp(-((d - 1.0) / 0.25) ** 2)[..., None]
+        rim = np.exp(-(((d - 1.0) / 0.25) ** 2))[..., None]
         base = (d < 0.92)[..., None]
         tex = tex * (1 - 0.6 * rim) + np.array([0.78, 0.22, 0.2], np.float32) * 0.6 * rim
         tex = np.where(base, np.array([0.95, 0.9, 0.68], np.float32) * (1 + 0.08 * fine[..., None]), tex)

@@ -5,6 +5,7 @@ bending angles relative to the lumen's local frame. Motor commands (the canonica
 mapping of ``pipeline.rules.motor_command``) change that state; ``tip_pose`` turns it into
 a camera pose. Camera axes: x right, y down, z forward (OpenCV).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -76,8 +77,11 @@ def _bend_rotation(yaw_deg: float, pitch_deg: float) -> np.ndarray:
 def tip_pose(state: TipState, anatomy: Anatomy, motors: MotorParams) -> Pose:
     """Camera pose of a tip state; the bent tip moves sideways, never into the wall."""
     centre, t, n, b = anatomy.frame_at(state.s_mm)
-    lateral = 0.5 * motors.bend_length_mm * np.array(
-        [np.sin(np.deg2rad(state.yaw_deg)), -np.sin(np.deg2rad(state.pitch_deg))])
+    lateral = (
+        0.5
+        * motors.bend_length_mm
+        * np.array([np.sin(np.deg2rad(state.yaw_deg)), -np.sin(np.deg2rad(state.pitch_deg))])
+    )
     rho = float(np.hypot(*lateral))
     if rho > 0:
         wall = float(anatomy.radius_at(state.s_mm, np.arctan2(lateral[1], lateral[0])))
@@ -85,12 +89,12 @@ def tip_pose(state: TipState, anatomy: Anatomy, motors: MotorParams) -> Pose:
         if rho > limit:
             lateral = lateral * (limit / rho)
     local = np.stack([n, b, t], axis=1)
-    return Pose(centre + lateral[0] * n + lateral[1] * b, local @ _bend_rotation(state.yaw_deg, state.pitch_deg),
-                lateral)
+    return Pose(
+        centre + lateral[0] * n + lateral[1] * b, local @ _bend_rotation(state.yaw_deg, state.pitch_deg), lateral
+    )
 
 
-def apply_motor_command(state: TipState, command: MotorCommand, anatomy: Anatomy,
-                        motors: MotorParams) -> TipState:
+def apply_motor_command(state: TipState, command: MotorCommand, anatomy: Anatomy, motors: MotorParams) -> TipState:
     """The tip state one frame after executing a canonical motor command."""
     limit = motors.max_bend_deg
     return TipState(

@@ -1,4 +1,5 @@
 """Simulate one whole recording: a phantom, the scripted teleoperator, every frame."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -35,11 +36,11 @@ class SimulatedEpisode:
     anatomy: Anatomy
     camera: CameraModel
     plan: EpisodePlan
-    rgb: np.ndarray          # (T, H, W, 3) uint8
-    depth: np.ndarray        # (T, H, W) float32 mm, 0 = far lumen
-    instances: np.ndarray    # (T, H, W) uint8
+    rgb: np.ndarray  # (T, H, W, 3) uint8
+    depth: np.ndarray  # (T, H, W) float32 mm, 0 = far lumen
+    instances: np.ndarray  # (T, H, W) uint8
     actions: list[MotionAction]
-    truth: list[dict]        # per-frame pose and contact ground truth
+    truth: list[dict]  # per-frame pose and contact ground truth
     events: list[LoggedEvent]
 
 
@@ -70,14 +71,33 @@ def _run(spec: RecordingSpec, params: Params, rng: np.random.Generator, attempt:
         depth.append(obs.render.depth)
         instances.append(obs.render.instances)
         actions.append(action)
-        truth.append({
-            "frame_index": obs.frame_index,
-            "s_mm": obs.state.s_mm, "yaw_deg": obs.state.yaw_deg, "pitch_deg": obs.state.pitch_deg,
-            "position_mm": obs.pose.position.tolist(), "rotation": obs.pose.rotation.ravel().tolist(),
-            "wall_clearance_mm": obs.wall_clearance_mm, "polyp_clearance_mm": obs.polyp_clearance_mm,
-            "wall_contact": obs.wall_contact, "polyp_contact": obs.polyp_contact,
-            "haze": plan.haze(obs.frame_index), "phase": teleop.phase.name.lower(),
-        })
+        truth.append(
+            {
+                "frame_index": obs.frame_index,
+                "s_mm": obs.state.s_mm,
+                "yaw_deg": obs.state.yaw_deg,
+                "pitch_deg": obs.state.pitch_deg,
+                "position_mm": obs.pose.position.tolist(),
+                "rotation": obs.pose.rotation.ravel().tolist(),
+                "wall_clearance_mm": obs.wall_clearance_mm,
+                "polyp_clearance_mm": obs.polyp_clearance_mm,
+                "wall_contact": obs.wall_contact,
+                "polyp_contact": obs.polyp_contact,
+                "haze": plan.haze(obs.frame_index),
+                "phase": teleop.phase.name.lower(),
+            }
+        )
         sim.step(motor_command(action))
-    return SimulatedEpisode(spec, attempt, anatomy, camera, plan, np.stack(rgb), np.stack(depth),
-                            np.stack(instances), actions, truth, teleop.events)
+    return SimulatedEpisode(
+        spec,
+        attempt,
+        anatomy,
+        camera,
+        plan,
+        np.stack(rgb),
+        np.stack(depth),
+        np.stack(instances),
+        actions,
+        truth,
+        teleop.events,
+    )

@@ -8,6 +8,7 @@ masks, so ground truth and pixels come from the same geometry. Shading: a light 
 camera with inverse-square falloff, Lambert plus specular highlights, vignetting, and
 seeded sensor noise.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -21,7 +22,7 @@ from pipeline.phantom.anatomy import DS_MM, TEX_DS_MM, TEX_N_THETA, Anatomy, _th
 from pipeline.phantom.camera import CameraModel, Pose
 from schemas.vocab import InstanceClass
 
-MAX_VIEW_MM = 160.0      # rays still inside the lumen beyond this are the dark far lumen
+MAX_VIEW_MM = 160.0  # rays still inside the lumen beyond this are the dark far lumen
 LUMEN_DEPTH_RADII = 3.5  # lumen mask: rays that reach this many normal radii ahead
 STENOSIS_VIEW_MM = 110.0  # the opening counts as visible when at most this far ahead
 OPENING_MARGIN_MM = 1.5  # a ray must pass this far into the opening plane to belong to it
@@ -49,8 +50,8 @@ def instance_table(anatomy: Anatomy) -> tuple[InstanceInfo, ...]:
 
 @dataclass(frozen=True)
 class RenderResult:
-    rgb: np.ndarray        # (H, W, 3) uint8, RGB
-    depth: np.ndarray      # (H, W) float32 z-depth in mm; 0 where the ray sees the far lumen
+    rgb: np.ndarray  # (H, W, 3) uint8, RGB
+    depth: np.ndarray  # (H, W) float32 z-depth in mm; 0 where the ray sees the far lumen
     instances: np.ndarray  # (H, W) uint8 instance ids (see instance_table)
 
 
@@ -108,8 +109,11 @@ def _plane_distance(row, o, d, centre, tangent, normal, binormal):
     """Ray parameter t, in-plane offset (u, v) from the centreline and direction cosine
     of one ray at one cross-section plane."""
     denom = d[0] * tangent[row, 0] + d[1] * tangent[row, 1] + d[2] * tangent[row, 2]
-    num = ((centre[row, 0] - o[0]) * tangent[row, 0] + (centre[row, 1] - o[1]) * tangent[row, 1]
-           + (centre[row, 2] - o[2]) * tangent[row, 2])
+    num = (
+        (centre[row, 0] - o[0]) * tangent[row, 0]
+        + (centre[row, 1] - o[1]) * tangent[row, 1]
+        + (centre[row, 2] - o[2]) * tangent[row, 2]
+    )
     t = num / max(denom, 1e-6)
     q0 = o[0] - centre[row, 0] + t * d[0]
     q1 = o[1] - centre[row, 1] + t * d[1]
@@ -133,8 +137,28 @@ def _wall_margin(row, u, v, radius):
 
 
 @njit(cache=True)
-def _march_kernel(rays, march_mask, o, s_cam, margin0, rho0, rows, stride_index, centre, tangent, normal,
-                  binormal, radius, block_min, block_min_all, ds, block, t_hit, s_hit, th_hit):
+def _march_kernel(
+    rays,
+    march_mask,
+    o,
+    s_cam,
+    margin0,
+    rho0,
+    rows,
+    stride_index,
+    centre,
+    tangent,
+    normal,
+    binormal,
+    radius,
+    block_min,
+    block_min_all,
+    ds,
+    block,
+    t_hit,
+    s_hit,
+    th_hit,
+):
     """Per ray: skip whole blocks of planes that provably stay inside the lumen (first
     against the block's smallest radius, then its theta-resolved one), refine the rest
     plane by plane, and interpolate the crossing linearly in the wall margin."""
@@ -247,9 +271,28 @@ def march(scene: Scene, pose: Pose, s_cam: float, rays_world: np.ndarray) -> tup
 
     rows, strides = _ring_rows(anatomy, s_cam)
     stride_index = np.searchsorted(np.asarray(STRIDES), strides)
-    _march_kernel(np.ascontiguousarray(rays_world), ~side, o, float(s_cam), margin0, rho0, rows, stride_index,
-                  anatomy.centre, anatomy.tangent, anatomy.normal, anatomy.binormal, anatomy.radius,
-                  scene.block_min, scene.block_min_all, DS_MM, BLOCK, t_hit, s_hit, th_hit)
+    _march_kernel(
+        np.ascontiguousarray(rays_world),
+        ~side,
+        o,
+        float(s_cam),
+        margin0,
+        rho0,
+        rows,
+        stride_index,
+        anatomy.centre,
+        anatomy.tangent,
+        anatomy.normal,
+        anatomy.binormal,
+        anatomy.radius,
+        scene.block_min,
+        scene.block_min_all,
+        DS_MM,
+        BLOCK,
+        t_hit,
+        s_hit,
+        th_hit,
+    )
     return t_hit, s_hit, th_hit
 
 
@@ -276,7 +319,9 @@ def instance_map(anatomy: Anatomy, s_cam: float, s_hit: np.ndarray, th_hit: np.n
         sel = np.flatnonzero(wall)[d < 0.92]
         ids[sel] = FIRST_POLYP + i
     for i, u in enumerate(anatomy.ulcers):
-        d2 = ((s_hit[wall] - u.s_mm) / u.radius_s_mm) ** 2 + (r0 * _wrap(th_hit[wall] - u.theta) / u.radius_theta_mm) ** 2
+        d2 = ((s_hit[wall] - u.s_mm) / u.radius_s_mm) ** 2 + (
+            r0 * _wrap(th_hit[wall] - u.theta) / u.radius_theta_mm
+        ) ** 2
         sel = np.flatnonzero(wall)[d2 < 1.0]
         ids[sel] = FIRST_ULCER + i
     return ids
@@ -301,7 +346,6 @@ def render(scene: Scene, pose: Pose, s_cam: float, noise_seed: int, haze: float 
     srow = (np.where(wall, s_hit, 0.0) / DS_MM).astype(np.float32).reshape(h, w)
     col = _theta_index(th_hit).astype(np.float32).reshape(h, w)
     surface = cv2.remap(scene.surface, col, srow, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP).reshape(-1, 3)
-    r, r_s, r_th = surface[:, 0], surface[:, 1], surface[:, 2]
     lambert = _lambert(rays_world, wall, rows, th_hit, surface, anatomy.normal, anatomy.binormal, anatomy.tangent)
 
     tex_row = np.where(wall, s_hit, 0.0) / TEX_DS_MM
@@ -313,8 +357,8 @@ def render(scene: Scene, pose: Pose, s_cam: float, noise_seed: int, haze: float 
 
     # Auto-exposure, as an endoscope processor does: the nearer wall sets the gain.
     exposure = 0.9 * float(np.percentile(t[wall], 35)) ** 2 if wall.any() else 1.0
-    irradiance = np.where(wall, exposure / (t * t + params.light_falloff_eps_mm ** 2), 0.0).astype(np.float32)
-    spec = params.specular_strength * lambert ** params.specular_shininess * irradiance
+    irradiance = np.where(wall, exposure / (t * t + params.light_falloff_eps_mm**2), 0.0).astype(np.float32)
+    spec = params.specular_strength * lambert**params.specular_shininess * irradiance
     gain = (0.08 + 0.92 * lambert) * irradiance * scene.vignette
     img = (albedo * gain[:, None] + (spec * scene.vignette)[:, None]).reshape(h, w, 3)
     if haze > 0:

@@ -12,6 +12,7 @@ Per recording::
 
 Ground truth is kept apart from the raw data: it exists only for validation.
 """
+
 from __future__ import annotations
 
 import csv
@@ -44,14 +45,16 @@ def recording_specs(params: Params) -> list[RecordingSpec]:
     for i in range(params.sample.recordings):
         organ = (Organ.ESOPHAGUS, Organ.COLON)[i % 2]
         rng = np.random.default_rng([params.seed, i])
-        specs.append(RecordingSpec(
-            recording_id=f"sim-{i:03d}-{organ.value}",
-            organ=organ,
-            opening_shape=OPENING_SHAPE_CLASSES[i % len(OPENING_SHAPE_CLASSES)],
-            n_polyps=int(rng.integers(0, params.phantom.max_polyps + 1)),
-            n_ulcers=int(rng.integers(0, params.phantom.max_ulcers + 1)),
-            seed=int(rng.integers(0, 2**31 - 1)),
-        ))
+        specs.append(
+            RecordingSpec(
+                recording_id=f"sim-{i:03d}-{organ.value}",
+                organ=organ,
+                opening_shape=OPENING_SHAPE_CLASSES[i % len(OPENING_SHAPE_CLASSES)],
+                n_polyps=int(rng.integers(0, params.phantom.max_polyps + 1)),
+                n_ulcers=int(rng.integers(0, params.phantom.max_ulcers + 1)),
+                seed=int(rng.integers(0, 2**31 - 1)),
+            )
+        )
     return specs
 
 
@@ -83,10 +86,15 @@ def _write_recording(episode: SimulatedEpisode, params: Params, raw: Path, annot
     write_video(episode.rgb, fps, rec_dir / VIDEO)
     write_command_log(episode.actions, fps, rec_dir / COMMANDS)
     meta = RecordingMetadata(
-        recording_id=spec.recording_id, organ=spec.organ, fps=fps, width=camera.width, height=camera.height,
+        recording_id=spec.recording_id,
+        organ=spec.organ,
+        fps=fps,
+        width=camera.width,
+        height=camera.height,
         frame_count=len(episode.actions),
         intrinsics=Intrinsics(fx=camera.fx, fy=camera.fy, cx=camera.cx, cy=camera.cy),
-        source=RecordingSource.SIMULATED, device=DEVICE,
+        source=RecordingSource.SIMULATED,
+        device=DEVICE,
         generator=f"endocausal phantom simulator, seed {spec.seed}, attempt {episode.attempt}",
     )
     (rec_dir / METADATA).write_text(meta.model_dump_json(indent=2) + "\n")
@@ -97,8 +105,12 @@ def _write_recording(episode: SimulatedEpisode, params: Params, raw: Path, annot
     gt.mkdir(parents=True)
     depth = np.clip(np.rint(episode.depth * 100), 0, np.iinfo(np.uint16).max).astype(np.uint16)
     np.savez_compressed(gt / "depth.npz", depth_mm_x100=depth)
-    table = json.dumps([{"instance_id": i.instance_id, "class": i.instance_class.value, "index": i.index}
-                        for i in instance_table(episode.anatomy)])
+    table = json.dumps(
+        [
+            {"instance_id": i.instance_id, "class": i.instance_class.value, "index": i.index}
+            for i in instance_table(episode.anatomy)
+        ]
+    )
     np.savez_compressed(gt / "instances.npz", instances=episode.instances, table=np.array(table))
     pd.DataFrame(episode.truth).to_parquet(gt / "frames.parquet", index=False, compression="zstd")
 

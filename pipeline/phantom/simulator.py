@@ -3,6 +3,7 @@
 The same object serves the sample writer (driven by the scripted teleoperator) and,
 later, the robot-trial stage (driven by a policy through the canonical motor commands).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -24,7 +25,7 @@ class Observation:
     state: TipState
     pose: Pose
     render: RenderResult
-    wall_clearance_mm: float   # tip to the nearest wall point around it
+    wall_clearance_mm: float  # tip to the nearest wall point around it
     polyp_clearance_mm: float  # tip to the nearest polyp surface (inf without polyps)
     wall_contact: bool
     polyp_contact: bool
@@ -46,8 +47,15 @@ def _polyp_surface(anatomy: Anatomy) -> np.ndarray:
 class PhantomSimulator:
     """A phantom, an endoscope at its entrance, and the physics of one step."""
 
-    def __init__(self, anatomy: Anatomy, camera: CameraModel, phantom: PhantomParams, motors: MotorParams,
-                 start: TipState, noise_seed: int):
+    def __init__(
+        self,
+        anatomy: Anatomy,
+        camera: CameraModel,
+        phantom: PhantomParams,
+        motors: MotorParams,
+        start: TipState,
+        noise_seed: int,
+    ):
         self.anatomy, self.motors = anatomy, motors
         self.scene = Scene(anatomy, camera, phantom)
         self.state = start
@@ -60,10 +68,21 @@ class PhantomSimulator:
         pose = tip_pose(self.state, self.anatomy, self.motors)
         frame = render(self.scene, pose, self.state.s_mm, self._noise_seed * 100_003 + self.frame_index, haze)
         wall = self._wall_clearance(pose)
-        polyp = (float(np.min(np.linalg.norm(self._polyp_points - pose.position, axis=1)))
-                 if len(self._polyp_points) else float("inf"))
-        return Observation(self.frame_index, self.state, pose, frame, wall, polyp,
-                           wall <= MIN_WALL_GAP_MM + 1e-6, polyp <= MIN_WALL_GAP_MM)
+        polyp = (
+            float(np.min(np.linalg.norm(self._polyp_points - pose.position, axis=1)))
+            if len(self._polyp_points)
+            else float("inf")
+        )
+        return Observation(
+            self.frame_index,
+            self.state,
+            pose,
+            frame,
+            wall,
+            polyp,
+            wall <= MIN_WALL_GAP_MM + 1e-6,
+            polyp <= MIN_WALL_GAP_MM,
+        )
 
     def step(self, command: MotorCommand) -> None:
         """Execute one frame's motor command."""
@@ -71,7 +90,9 @@ class PhantomSimulator:
         self.frame_index += 1
 
     def _wall_clearance(self, pose: Pose) -> float:
-        rows = np.arange(self.anatomy.row(self.state.s_mm), self.anatomy.row(self.state.s_mm + CONTACT_LOOKAHEAD_MM) + 1)
+        rows = np.arange(
+            self.anatomy.row(self.state.s_mm), self.anatomy.row(self.state.s_mm + CONTACT_LOOKAHEAD_MM) + 1
+        )
         theta = np.linspace(-np.pi, np.pi, N_THETA, endpoint=False)
         r = self.anatomy.radius[rows]
         u, v = pose.lateral_mm

@@ -7,6 +7,7 @@ the distal end, return to the normal lumen and stop. It withdraws (``backward``)
 view degrades or the wall comes too close, and a share of episodes is aborted after entry
 (incomplete termination). It logs the episode's events as an annotator would mark them.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -21,10 +22,10 @@ from pipeline.phantom.simulator import Observation
 from pipeline.rules.action import motion_action
 from schemas.vocab import EventType, MotionAction, RecoveryKind, Termination
 
-MIN_TARGET_PX = 40        # a target region smaller than this is not steered at
-CONFIRM_MIN_PX = 120      # the opening must be at least this large to be confirmed
+MIN_TARGET_PX = 40  # a target region smaller than this is not steered at
+CONFIRM_MIN_PX = 120  # the opening must be at least this large to be confirmed
 INSPECT_MIN_FRACTION = 0.01
-INSPECT_DECISIONS = 10    # the most decisions an inspection may take
+INSPECT_DECISIONS = 10  # the most decisions an inspection may take
 DISTAL_TO_STOP_FRAMES = 10
 ABORT_BACKWARD_FRAMES = 12
 WALL_RECOVERY_FRAMES = 8
@@ -57,7 +58,7 @@ class EpisodePlan:
     abort_after_frames: int
     inspect: bool
     distal_confirmation: bool
-    smear_start: int | None   # poor-visibility episode (lens smeared), None for none
+    smear_start: int | None  # poor-visibility episode (lens smeared), None for none
     smear_frames: int
 
     @classmethod

@@ -1,5 +1,6 @@
 """The motion-action rule (SPEC §3.7): the 8-connected in-plane action that reduces the
 target's offset from the image centre, or ``forward`` within tau_a on both axes."""
+
 from __future__ import annotations
 
 from schemas.vocab import MotionAction

@@ -7,6 +7,7 @@ endoscope axially. Each discrete action maps to one canonical command vector
 to the right (image +x), positive pitch turns it up (image -y). The simulator and the
 real robot both execute exactly these vectors.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -45,4 +46,3 @@ MOTOR_COMMANDS: dict[MotionAction, MotorCommand] = {
 def motor_command(action: MotionAction | str) -> MotorCommand:
     """The canonical motor-command vector of a discrete motion action."""
     return MOTOR_COMMANDS[MotionAction(action)]
-
