@@ -1,4 +1,5 @@
-"""Write outputs atomically (temporary path, then rename) and hash files in a stream."""
+"""Write outputs atomically (temporary path, then rename); hash files and directories in a stream."""
+
 from __future__ import annotations
 
 import contextlib
@@ -18,6 +19,16 @@ def sha256_file(path: str | Path) -> str:
     with open(path, "rb") as handle:
         while chunk := handle.read(_CHUNK):
             digest.update(chunk)
+    return digest.hexdigest()
+
+
+def sha256_tree(root: str | Path) -> str:
+    """One sha256 over every file below ``root`` (sorted relative paths and their hashes),
+    e.g. the identity of a model checkpoint directory."""
+    root = Path(root)
+    digest = hashlib.sha256()
+    for path in sorted(p for p in root.rglob("*") if p.is_file()):
+        digest.update(f"{path.relative_to(root).as_posix()}\0{sha256_file(path)}\n".encode())
     return digest.hexdigest()
 
 

@@ -4,6 +4,7 @@ Each model names its contract (``SCHEMA_NAME``, ``SCHEMA_VERSION``) and the colu
 table is sorted by (``SORT_KEY``). Vocabulary fields use the enums of ``schemas.vocab``;
 cross-field rules are model validators, so every reader and writer enforces them.
 """
+
 from __future__ import annotations
 
 from datetime import UTC, datetime
@@ -20,6 +21,7 @@ from schemas.vocab import (
     NavigationState,
     OpeningShape,
     Organ,
+    ProposerBackend,
     ReconstructionAction,
     ReconstructionState,
     RecoveryKind,
@@ -177,6 +179,32 @@ class InstanceAnnotation(Record):
         return self
 
 
+class Proposal(Record):
+    """One machine-proposed instance mask on one frame, with the provenance of its model."""
+
+    SCHEMA_NAME: ClassVar[str] = "Proposal"
+    SORT_KEY: ClassVar[tuple[str, ...]] = ("recording_id", "frame_index", "track_id", "proposal_id")
+
+    proposal_id: NonEmpty = Field(description="unique: recording, backend, track and frame")
+    recording_id: Identifier
+    frame_index: FrameIndex
+    track_id: Annotated[int, Field(ge=0)]
+    instance_class: InstanceClass
+    mask_rle: NonEmpty = Field(description="COCO compressed RLE counts (pycocotools), column-major")
+    mask_height: PositiveInt
+    mask_width: PositiveInt
+    bbox: Annotated[list[FiniteFloat], Field(min_length=4, max_length=4, description="x, y, w, h pixels")]
+    area: Annotated[int, Field(gt=0, description="mask pixels")]
+    score: Annotated[float, Field(ge=0, le=1)]
+    backend: ProposerBackend
+    model_id: NonEmpty = Field(description="checkpoint name or algorithm name and version")
+    checkpoint_sha256: Annotated[str, Field(pattern=r"^[0-9a-f]{64}$")] | None = Field(
+        None, description="sha256 over the checkpoint directory's files; None for the classical backend"
+    )
+    prompt: str | None = Field(None, description="text prompt (sam3)")
+    params_hash: NonEmpty = Field(description="sha256 of the proposer's parameters")
+
+
 class Event(Record):
     """One timeline event; recovery events are inclusive frame intervals."""
 
@@ -298,6 +326,7 @@ RECORD_MODELS: tuple[type[Record], ...] = (
     ManifestEntry,
     FrameRecord,
     InstanceAnnotation,
+    Proposal,
     Event,
     Decision,
     Episode,

@@ -1,4 +1,5 @@
 """Closed vocabularies of the EndoCausal dataset (SPEC §3). Every table stores their string values."""
+
 from __future__ import annotations
 
 from enum import StrEnum
@@ -110,9 +111,7 @@ class OpeningShape(StrEnum):
     NOT_OBSERVABLE = "not observable"
 
 
-OPENING_SHAPE_CLASSES: tuple[OpeningShape, ...] = tuple(
-    s for s in OpeningShape if s is not OpeningShape.NOT_OBSERVABLE
-)
+OPENING_SHAPE_CLASSES: tuple[OpeningShape, ...] = tuple(s for s in OpeningShape if s is not OpeningShape.NOT_OBSERVABLE)
 
 
 class TargetSource(StrEnum):
@@ -128,3 +127,10 @@ class ReviewStatus(StrEnum):
     EDITED = "edited"
     ADDED = "added"
     DELETED = "deleted"
+
+
+class ProposerBackend(StrEnum):
+    """Who proposed a mask: SAM 3 from a local checkpoint, or the embedded classical proposer."""
+
+    SAM3 = "sam3"
+    CLASSICAL = "classical"

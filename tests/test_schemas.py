@@ -1,4 +1,5 @@
 """Record models, derived Arrow schemas, validated Parquet tables and the JSON Schema export."""
+
 from __future__ import annotations
 
 import json
@@ -25,6 +26,7 @@ from schemas.records import (
     InstanceAnnotation,
     Intrinsics,
     ManifestEntry,
+    Proposal,
     Record,
     RecordingMetadata,
 )
@@ -35,15 +37,36 @@ INTRINSICS = Intrinsics(fx=150.0, fy=151.5, cx=160.0, cy=128.0)
 
 def _decision(step: int, **changes: Any) -> Decision:
     fields: dict[str, Any] = dict(
-        episode_id="r03-original", recording_id="r03", variant="original", step=step,
-        frame_index=4 * (step - 1), is_transition=False, image_width=320, image_height=256,
-        target_source="stenosis", target_cx=170.0, target_cy=120.5, motion_action="forward",
-        navigation_state="align_stenosis", safety_constraint="none", reconstruction_action="no_change",
-        reconstruction_state_prev="OFF", reconstruction_state="OFF", geometry_available=True,
-        opening_shape="slit-like", reasoning="Observation: ...", lesion_present_polyp=True,
-        lesion_present_ulcer=False, lesion_present_stenosis=True, write_polyp=step == 1,
-        write_ulcer=False, write_stenosis=False, needs_review=False, rule_version="1",
-        params_hash="abc123", source_annotation_ids=[f"a{step}", "b"],
+        episode_id="r03-original",
+        recording_id="r03",
+        variant="original",
+        step=step,
+        frame_index=4 * (step - 1),
+        is_transition=False,
+        image_width=320,
+        image_height=256,
+        target_source="stenosis",
+        target_cx=170.0,
+        target_cy=120.5,
+        motion_action="forward",
+        navigation_state="align_stenosis",
+        safety_constraint="none",
+        reconstruction_action="no_change",
+        reconstruction_state_prev="OFF",
+        reconstruction_state="OFF",
+        geometry_available=True,
+        opening_shape="slit-like",
+        reasoning="Observation: ...",
+        lesion_present_polyp=True,
+        lesion_present_ulcer=False,
+        lesion_present_stenosis=True,
+        write_polyp=step == 1,
+        write_ulcer=False,
+        write_stenosis=False,
+        needs_review=False,
+        rule_version="1",
+        params_hash="abc123",
+        source_annotation_ids=[f"a{step}", "b"],
     )
     return Decision(**{**fields, **changes})
 
@@ -57,28 +80,57 @@ def _event(**changes: Any) -> Event:
 
 def _metadata(recording_id: str, organ: str, source: str, generator: str | None) -> RecordingMetadata:
     return RecordingMetadata(
-        recording_id=recording_id, organ=organ, fps=20, width=320, height=256, frame_count=520,
-        intrinsics=INTRINSICS, source=source, device="phantom-simulator", generator=generator,
+        recording_id=recording_id,
+        organ=organ,
+        fps=20,
+        width=320,
+        height=256,
+        frame_count=520,
+        intrinsics=INTRINSICS,
+        source=source,
+        device="phantom-simulator",
+        generator=generator,
     )
 
 
 def _frame(recording_id: str, index: int) -> FrameRecord:
     return FrameRecord(
-        recording_id=recording_id, frame_index=index, timestamp_s=index / 20, action="forward",
-        motor_yaw=0, motor_pitch=0, motor_axial_a=1, motor_axial_b=-1,
+        recording_id=recording_id,
+        frame_index=index,
+        timestamp_s=index / 20,
+        action="forward",
+        motor_yaw=0,
+        motor_pitch=0,
+        motor_axial_a=1,
+        motor_axial_b=-1,
     )
 
 
 def _annotations() -> list[InstanceAnnotation]:
     reviewed = InstanceAnnotation(
-        annotation_id="a2", recording_id="r01", frame_index=3, instance_class="stenosis", track_id=1,
-        polygon=[[1.0, 2.0], [30.5, 2.0], [15.0, 40.0]], opening_shape="circular", source="cvat-video-1.1",
-        reviewer="ann01", review_time=datetime(2026, 1, 2, 3, 4, 5, 678000, UTC), review_status="edited",
-        proposal_id="p7", iou_to_proposal=0.81, needs_review=True,
+        annotation_id="a2",
+        recording_id="r01",
+        frame_index=3,
+        instance_class="stenosis",
+        track_id=1,
+        polygon=[[1.0, 2.0], [30.5, 2.0], [15.0, 40.0]],
+        opening_shape="circular",
+        source="cvat-video-1.1",
+        reviewer="ann01",
+        review_time=datetime(2026, 1, 2, 3, 4, 5, 678000, UTC),
+        review_status="edited",
+        proposal_id="p7",
+        iou_to_proposal=0.81,
+        needs_review=True,
     )
     unreviewed = InstanceAnnotation(
-        annotation_id="a1", recording_id="r01", frame_index=3, instance_class="polyp", track_id=0,
-        polygon=[[0, 0], [5, 0], [5, 5], [0, 5]], source="cvat-video-1.1",
+        annotation_id="a1",
+        recording_id="r01",
+        frame_index=3,
+        instance_class="polyp",
+        track_id=0,
+        polygon=[[0, 0], [5, 0], [5, 5], [0, 5]],
+        source="cvat-video-1.1",
     )
     return [reviewed, unreviewed]
 
@@ -87,8 +139,7 @@ def _events() -> list[Event]:
     return [
         _event(event_id="e3", event_type="termination", frame_index=400, termination="complete"),
         _event(
-            event_id="e2",
-            event_type="recovery", frame_index=40, end_frame_index=52, recovery_kind="wall_proximity"
+            event_id="e2", event_type="recovery", frame_index=40, end_frame_index=52, recovery_kind="wall_proximity"
         ),
         _event(),
     ]
@@ -96,13 +147,49 @@ def _events() -> list[Event]:
 
 def _episodes() -> list[Episode]:
     fields: dict[str, Any] = dict(
-        recording_id="r03", organ="colon", variant="original", frame_count=401, first_decision_frame=8,
-        n_steps=99, termination="complete", opening_shape="crescent", report_polyp_present=True,
-        report_ulcer_present=False, report_stenosis_present=True, needs_review=False,
+        recording_id="r03",
+        organ="colon",
+        variant="original",
+        frame_count=401,
+        first_decision_frame=8,
+        n_steps=99,
+        termination="complete",
+        opening_shape="crescent",
+        report_polyp_present=True,
+        report_ulcer_present=False,
+        report_stenosis_present=True,
+        needs_review=False,
     )
     return [
         Episode(episode_id="r03-original", events=_events(), **fields),
         Episode(episode_id="r03-hflip", events=[], **{**fields, "variant": "hflip"}),
+    ]
+
+
+def _proposals() -> list[Proposal]:
+    fields = dict(
+        recording_id="r03",
+        instance_class="polyp",
+        mask_rle="PPYo1",
+        mask_height=48,
+        mask_width=64,
+        bbox=[1.0, 2.0, 3.0, 4.0],
+        area=12,
+        score=0.5,
+        model_id="m",
+        params_hash="abc",
+    )
+    return [
+        Proposal(
+            proposal_id="r03/sam3/t1/f4",
+            frame_index=4,
+            track_id=1,
+            backend="sam3",
+            checkpoint_sha256="0" * 64,
+            prompt="polyp",
+            **fields,
+        ),
+        Proposal(proposal_id="r03/classical/t0/f2", frame_index=2, track_id=0, backend="classical", **fields),
     ]
 
 
@@ -117,13 +204,12 @@ def _examples() -> dict[type[Record], list[Record]]:
             _metadata("r01", "esophagus", "simulated", "s1"),
         ],
         ManifestEntry: [
-            ManifestEntry(
-                recording_id="r01", path=f"r01/{name}", kind=kind, size_bytes=size, sha256=f"{size:064x}"
-            )
+            ManifestEntry(recording_id="r01", path=f"r01/{name}", kind=kind, size_bytes=size, sha256=f"{size:064x}")
             for name, kind, size in [("video.mp4", "video", 10), ("commands.csv", "commands", 20)]
         ],
         FrameRecord: [_frame(rid, index) for rid in ("r02", "r01") for index in (2, 0, 1)],
         InstanceAnnotation: _annotations(),
+        Proposal: _proposals(),
         Event: _events(),
         Decision: [_decision(3), _decision(1), _decision(2, **teleop, **no_geometry)],
         Episode: _episodes(),
@@ -197,9 +283,7 @@ def test_arrow_schema_derivation() -> None:
     assert annotation.field("polygon").type.equals(pa.list_(pa.field("item", point, nullable=False)))
 
     metadata = arrow_schema(RecordingMetadata)
-    intrinsics = pa.struct(
-        [pa.field(name, pa.float64(), nullable=False) for name in ("fx", "fy", "cx", "cy")]
-    )
+    intrinsics = pa.struct([pa.field(name, pa.float64(), nullable=False) for name in ("fx", "fy", "cx", "cy")])
     assert metadata.field("intrinsics").type == intrinsics
     assert metadata.field("organ").type == pa.string()
     assert metadata.metadata == {b"schema_name": b"RecordingMetadata", b"schema_version": b"1.0.0"}

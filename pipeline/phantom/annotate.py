@@ -1,43 +1,16 @@
 """Turn a simulated episode's ground truth into the annotators' reviewed CVAT task."""
+
 from __future__ import annotations
 
-import cv2
 import numpy as np
 
-from annotator.cvat import CvatAttributeSpec, CvatLabel, CvatShape, CvatTag, CvatTrack, CvatVideoTask
+from annotator.cvat import REVIEW_LABELS, CvatShape, CvatTag, CvatTrack, CvatVideoTask
+from annotator.masks import mask_polygon
 from pipeline.phantom.episode import SimulatedEpisode
 from pipeline.phantom.render import instance_table
-from schemas.vocab import OPENING_SHAPE_CLASSES, EventType, InstanceClass, RecoveryKind, Termination
+from schemas.vocab import EventType, InstanceClass
 
-MIN_POLYGON_PX = 20   # instances smaller than this are not outlined
-POLYGON_EPSILON_PX = 0.8
 OWNER = "phantom-groundtruth"  # stands in for the annotators of a lab recording
-
-_TAG_ATTRIBUTE = {
-    EventType.TERMINATION: CvatAttributeSpec("outcome", tuple(t.value for t in Termination)),
-    EventType.RECOVERY: CvatAttributeSpec("kind", tuple(k.value for k in RecoveryKind)),
-}
-
-LABELS: tuple[CvatLabel, ...] = (
-    CvatLabel(InstanceClass.STENOSIS.value, "polygon",
-              (CvatAttributeSpec("opening_shape", tuple(s.value for s in OPENING_SHAPE_CLASSES)),)),
-    CvatLabel(InstanceClass.POLYP.value, "polygon"),
-    CvatLabel(InstanceClass.ULCER.value, "polygon"),
-    CvatLabel(InstanceClass.LUMEN.value, "polygon"),
-    *(CvatLabel(e.value, "tag", (_TAG_ATTRIBUTE[e],) if e in _TAG_ATTRIBUTE else ()) for e in EventType),
-)
-
-
-def mask_polygon(mask: np.ndarray) -> np.ndarray | None:
-    """Outline (k, 2) of the largest connected region of a mask, or None if too small."""
-    contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
-    if not contours:
-        return None
-    largest = max(contours, key=cv2.contourArea)
-    if cv2.contourArea(largest) < MIN_POLYGON_PX:
-        return None
-    poly = cv2.approxPolyDP(largest, POLYGON_EPSILON_PX, True).reshape(-1, 2)
-    return poly.astype(float) if len(poly) >= 3 else None
 
 
 def _track(track_id: int, label: str, masks: np.ndarray, attributes: dict[str, str]) -> CvatTrack | None:
@@ -76,5 +49,6 @@ def reviewed_task(episode: SimulatedEpisode, video_name: str) -> CvatVideoTask:
         if track is not None:
             tracks.append(track)
     t, h, w = episode.instances.shape
-    return CvatVideoTask(episode.spec.recording_id, video_name, t, w, h, OWNER, LABELS, tuple(tracks),
-                         tuple(_tags(episode)))
+    return CvatVideoTask(
+        episode.spec.recording_id, video_name, t, w, h, OWNER, REVIEW_LABELS, tuple(tracks), tuple(_tags(episode))
+    )
