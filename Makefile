@@ -23,6 +23,7 @@ demo: $(STAMP)
 ## Run the test suite (fast tests, then the slow ones: CI runs both).
 test: $(STAMP)
 	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/pytest
+	$(MAKE) labelstudio-env
 	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/pytest -m slow
 
 ## Throughput benchmarks (never asserted in tests).
@@ -31,3 +32,17 @@ bench: $(STAMP)
 
 clean-env:
 	rm -rf $(VENV)
+
+## Label Studio server and SDK for the slow round-trip test, in an environment of their own
+## (about 1 GB; their pins conflict with ours). sentry-sdk 3 crashes label-studio at start-up.
+LS_VENV  := .venv-labelstudio
+LS_STAMP := $(LS_VENV)/.installed
+
+.PHONY: labelstudio-env
+labelstudio-env: $(LS_STAMP)
+
+$(LS_STAMP):
+	$(PYTHON) -m venv $(LS_VENV)
+	$(LS_VENV)/bin/pip install --quiet --upgrade pip
+	$(LS_VENV)/bin/pip install --quiet label-studio==1.23.2 label-studio-sdk==2.1.2 'sentry-sdk<3'
+	touch $(LS_STAMP)
