@@ -63,6 +63,63 @@ teleop:
 ingest:
   fps: 20
 
+propose:
+  backend: classical      # classical (embedded OpenCV algorithm) | sam3 (local checkpoint)
+  prompts: [polyp, ulcer, stenosis, lumen]
+  min_area_px: 30
+  sam3:
+    checkpoint: models/sam3   # directory for from_pretrained; its sha256 goes into provenance
+    model_id: facebook/sam3
+    score_threshold: 0.5
+    mask_threshold: 0.5
+    chunk_frames: 64
+    device: auto
+  classical:                # embedded OpenCV proposer (pipeline/proposers/classical.py)
+    work_width: 160
+    luma_sigma_px: 0.5
+    lumen_level: 0.35
+    lumen_close_px: 7
+    lumen_min_area: 0.015
+    lumen_ring_ratio: 4.0
+    stenosis_level: 0.2
+    stenosis_rim_px: 3
+    stenosis_rim_contrast: 1.2
+    stenosis_min_solidity: 0.7
+    chroma_sigma_px: 1.0
+    chroma_floor: 4.0
+    background_sigma_px: 12.0
+    background_outlier: 0.03
+    valid_luma: 0.25
+    polyp_redness: 0.03
+    polyp_core_redness: 0.09
+    polyp_open_px: 3
+    polyp_min_area: 0.001
+    polyp_max_area: 0.3
+    polyp_min_solidity: 0.75
+    ulcer_pallor: 0.03
+    ulcer_yellowness: 0.0
+    ulcer_rim_redness: -0.01
+    ulcer_open_px: 3
+    ulcer_rim_px: 2
+    ulcer_min_area: 0.001
+    ulcer_max_area: 0.3
+    ulcer_min_solidity: 0.75
+    track_min_iou: 0.2
+    track_max_jump: 0.08
+    track_max_gap: 5
+
+review_export:
+  cvat_masks: false            # true: CVAT tasks carry masks (CVAT RLE) instead of polygons
+  labelstudio_stride: 20       # every n-th frame becomes a Label Studio task
+
+review:
+  dir: data/annotations/cvat   # the annotators' exports; the sample's CVAT XML stands in for them
+  format: cvat                 # cvat | coco | labelstudio
+  accept_iou: 0.9              # reviewed mask vs its proposal: accepted at or above, edited below
+  match_iou: 0.3               # below this a reviewed instance matches no proposal (added)
+  lenient: false               # true: quarantine bad elements into the report instead of failing
+  label_map: {}                # tool label -> our class/event name
+
 labels:
   tau_a: 40               # px, motion-action threshold (SPEC §3.7)
   stride: 4

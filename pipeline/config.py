@@ -1,10 +1,14 @@
 """Typed view of params.yaml: every number a stage uses, validated once at load time."""
+
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from schemas.vocab import InstanceClass, ProposerBackend
 
 
 class _Section(BaseModel):
@@ -81,6 +85,79 @@ class LabelParams(_Section):
     stride: int = Field(4, ge=1, description="decision stride in frames")
 
 
+class Sam3Params(_Section):
+    checkpoint: str = Field("models/sam3", description="local checkpoint directory (from_pretrained)")
+    model_id: str = Field("facebook/sam3", description="what the checkpoint is, for provenance")
+    score_threshold: float = Field(0.5, ge=0, le=1)
+    mask_threshold: float = Field(0.5, ge=0, le=1)
+    chunk_frames: int = Field(64, ge=1, description="frames per video session: bounds memory")
+    device: str = Field("auto", pattern="^(auto|cpu|cuda(:[0-9]+)?)$")
+
+
+class ClassicalParams(_Section):
+    """The embedded OpenCV proposer's parameters (pipeline/proposers/classical.py).
+
+    Lengths are pixels of the working image (``work_width`` wide); areas are fractions of
+    the frame; luminance levels are fractions of the frame's mean luminance; chroma
+    contrasts are differences of log(R/G) or log(G/B) from the local background.
+    """
+
+    work_width: int = Field(160, ge=32, description="frames are analysed resized to this width")
+    luma_sigma_px: float = Field(0.5, gt=0, description="Gaussian blur of the luminance image")
+    lumen_level: float = Field(0.35, gt=0, lt=1, description="far lumen: luma below this level")
+    lumen_close_px: int = Field(7, ge=1, description="closing kernel that seals the dark ring before hole filling")
+    lumen_min_area: float = Field(0.015, gt=0, lt=1, description="a smaller far region is a narrowed opening")
+    lumen_ring_ratio: float = Field(4.0, gt=1, description="a lumen holding an opening covers this many times its area")
+    stenosis_level: float = Field(0.2, gt=0, lt=1, description="opening inside the lumen: luma below this level")
+    stenosis_rim_px: int = Field(3, ge=1, description="width of the rim around an opening")
+    stenosis_rim_contrast: float = Field(1.2, gt=1, description="an opening's rim is this many times brighter than it")
+    stenosis_min_solidity: float = Field(0.7, gt=0, le=1, description="area over convex hull area of an opening")
+    chroma_sigma_px: float = Field(1.0, gt=0, description="Gaussian blur of the chroma images")
+    chroma_floor: float = Field(4.0, gt=0, description="added to RGB (0-255) before the log: finite chroma in the dark")
+    background_sigma_px: float = Field(12.0, gt=0, description="scale of the local background chroma")
+    background_outlier: float = Field(0.03, gt=0, description="redness that leaves a pixel out of the background")
+    valid_luma: float = Field(0.25, ge=0, lt=1, description="darker pixels carry no reliable colour")
+    polyp_redness: float = Field(0.03, gt=0, description="log(R/G) above the background")
+    polyp_core_redness: float = Field(0.09, gt=0, description="a polyp holds pixels at least this red")
+    polyp_open_px: int = Field(3, ge=1, description="opening kernel that removes thin vessels")
+    polyp_min_area: float = Field(0.001, gt=0, lt=1, description="smallest polyp")
+    polyp_max_area: float = Field(0.3, gt=0, le=1, description="largest polyp")
+    polyp_min_solidity: float = Field(0.75, gt=0, le=1, description="a dome is compact")
+    ulcer_pallor: float = Field(0.03, gt=0, description="log(R/G) below the background")
+    ulcer_yellowness: float = Field(0.0, ge=0, description="log(G/B) above the background (highlights are white)")
+    ulcer_rim_redness: float = Field(-0.01, description="least log(R/G) of the rim over the background")
+    ulcer_open_px: int = Field(3, ge=1, description="opening kernel that removes specks")
+    ulcer_rim_px: int = Field(2, ge=1, description="width of the rim around an ulcer")
+    ulcer_min_area: float = Field(0.001, gt=0, lt=1, description="smallest ulcer")
+    ulcer_max_area: float = Field(0.3, gt=0, le=1, description="largest ulcer")
+    ulcer_min_solidity: float = Field(0.75, gt=0, le=1, description="an ulcer is a compact patch")
+    track_min_iou: float = Field(0.2, ge=0, le=1, description="a detection continues the track it overlaps this much")
+    track_max_jump: float = Field(0.08, ge=0, description="or whose centroid is this near, in image diagonals")
+    track_max_gap: int = Field(5, ge=0, description="frames a track survives unseen")
+
+
+class ProposeParams(_Section):
+    backend: ProposerBackend = ProposerBackend.CLASSICAL
+    prompts: tuple[InstanceClass, ...] = tuple(InstanceClass)
+    min_area_px: int = Field(30, ge=1, description="smaller proposed masks are dropped")
+    sam3: Sam3Params = Sam3Params()
+    classical: ClassicalParams = ClassicalParams()
+
+
+class ReviewExportParams(_Section):
+    cvat_masks: bool = Field(False, description="CVAT tasks carry masks (CVAT RLE) instead of polygons")
+    labelstudio_stride: int = Field(20, ge=1, description="every n-th frame becomes a Label Studio task")
+
+
+class ReviewParams(_Section):
+    dir: str = Field("data/annotations/cvat", description="the reviewed files (the annotators' exports)")
+    format: str = Field("cvat", pattern="^(cvat|coco|labelstudio)$", description="their exchange format")
+    accept_iou: float = Field(0.9, gt=0, le=1, description="a reviewed mask this close to its proposal is accepted")
+    match_iou: float = Field(0.3, gt=0, le=1, description="below this a reviewed mask matches no proposal")
+    lenient: bool = Field(False, description="quarantine bad elements into the report instead of failing")
+    label_map: dict[str, str] = Field(default_factory=dict, description="tool label -> our class or event")
+
+
 class Params(_Section):
     seed: int
     executor: ExecutorParams = ExecutorParams()
@@ -90,6 +167,9 @@ class Params(_Section):
     teleop: TeleopParams = TeleopParams()
     ingest: IngestParams = IngestParams()
     labels: LabelParams = LabelParams()
+    propose: ProposeParams = ProposeParams()
+    review_export: ReviewExportParams = ReviewExportParams()
+    review: ReviewParams = ReviewParams()
 
 
 class ParamsError(ValueError):
@@ -106,7 +186,10 @@ def load_params(path: str | Path = "params.yaml") -> Params:
     try:
         return Params.model_validate(raw)
     except ValidationError as exc:
-        problems = "; ".join(
-            f"{'.'.join(str(p) for p in err['loc'])}: {err['msg']}" for err in exc.errors()
-        )
+        problems = "; ".join(f"{'.'.join(str(p) for p in err['loc'])}: {err['msg']}" for err in exc.errors())
         raise ParamsError(f"{path}: invalid parameters: {problems}") from exc
+
+
+def params_hash(section: BaseModel) -> str:
+    """sha256 of a parameter section's canonical JSON: the provenance of what it produced."""
+    return hashlib.sha256(section.model_dump_json().encode()).hexdigest()

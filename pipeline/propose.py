@@ -1,0 +1,97 @@
+"""Propose stage (SPEC §3.2): machine mask proposals for every recording.
+
+The backend (``propose.backend``) is SAM 3 from a local checkpoint or the embedded
+classical proposer; each proposal keeps its mask as COCO RLE and the provenance of the
+model that made it (backend, model id, checkpoint sha256, prompt, params hash).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+from annotator.masks import encode_coco_rle, mask_bbox
+from pipeline.config import Params, ProposeParams, params_hash
+from pipeline.executor import map_episodes
+from pipeline.proposers.base import Proposer
+from pipeline.raw_layout import VIDEO
+from pipeline.video import iter_video_frames
+from schemas.records import Proposal, RecordingMetadata
+from schemas.tables import read_records, write_table
+from schemas.vocab import ProposerBackend
+
+
+def make_proposer(params: ProposeParams) -> Proposer:
+    """The configured backend; model code is imported only when it is used."""
+    if params.backend is ProposerBackend.SAM3:
+        from pipeline.proposers.sam3 import Sam3Proposer
+
+        return Sam3Proposer.from_checkpoint(params.sam3, params.prompts)
+    from pipeline.proposers.classical import ClassicalProposer
+
+    return ClassicalProposer(params.classical, params.prompts)
+
+
+def proposal_id(recording_id: str, backend: ProposerBackend, track_id: int, frame_index: int) -> str:
+    return f"{recording_id}/{backend.value}/t{track_id}/f{frame_index}"
+
+
+def recording_proposals(
+    proposer: Proposer, metadata: RecordingMetadata, video: Path, params: ProposeParams
+) -> Iterator[Proposal]:
+    """Run ``proposer`` over one recording's video, streaming frames, and encode its masks."""
+    digest = params_hash(params)
+    for p in proposer.propose(iter_video_frames(video), metadata.frame_count):
+        area = int(p.mask.sum())
+        if area < params.min_area_px:
+            continue
+        rle = encode_coco_rle(p.mask)
+        yield Proposal(
+            proposal_id=proposal_id(metadata.recording_id, proposer.backend, p.track_id, p.frame_index),
+            recording_id=metadata.recording_id,
+            frame_index=p.frame_index,
+            track_id=p.track_id,
+            instance_class=p.instance_class,
+            mask_rle=rle.counts,
+            mask_height=rle.height,
+            mask_width=rle.width,
+            bbox=mask_bbox(p.mask),
+            area=area,
+            score=float(p.score),
+            backend=proposer.backend,
+            model_id=proposer.model_id,
+            checkpoint_sha256=proposer.checkpoint_sha256,
+            prompt=p.prompt,
+            params_hash=digest,
+        )
+
+
+@dataclass(frozen=True)
+class _Job:
+    metadata: RecordingMetadata
+    video: Path
+    params: ProposeParams
+
+
+@functools.lru_cache(maxsize=1)
+def _worker_proposer(params_json: str) -> Proposer:
+    """One proposer per worker process: a model is loaded and hashed once, not per recording."""
+    return make_proposer(ProposeParams.model_validate_json(params_json))
+
+
+def _propose_job(job: _Job) -> list[Proposal]:
+    proposer = _worker_proposer(job.params.model_dump_json())
+    return list(recording_proposals(proposer, job.metadata, job.video, job.params))
+
+
+def propose(recordings_table: Path, raw_root: Path, out: Path, params: Params) -> int:
+    """Proposals for every ingested recording, one worker process per recording at a time."""
+    recordings = read_records(recordings_table, RecordingMetadata)
+    jobs = [_Job(m, raw_root / m.recording_id / VIDEO, params.propose) for m in recordings]
+    proposals = [
+        p for batch in map_episodes(_propose_job, jobs, params.executor.workers, desc="propose") for p in batch
+    ]
+    write_table(proposals, Proposal, out)
+    return len(proposals)
