@@ -33,3 +33,45 @@ stages:
       - ingest
     outs:
       - data/ingest
+
+  propose:
+    desc: Machine mask proposals (propose.backend - classical by default, sam3 from a local checkpoint)
+    cmd: endocausal propose --params params.yaml --ingest data/ingest --raw data/raw --out data/proposals/proposals.parquet
+    deps:
+      - data/ingest
+      - data/raw
+      - pipeline/propose.py
+      - pipeline/proposers
+      - annotator/masks.py
+    params:
+      - propose
+    outs:
+      - data/proposals
+
+  export_review:
+    desc: Proposals as review tasks for CVAT (video 1.1), COCO and Label Studio
+    cmd: endocausal export-review --params params.yaml --proposals data/proposals/proposals.parquet --ingest data/ingest --raw data/raw --out data/review_tasks
+    deps:
+      - data/proposals
+      - data/ingest
+      - data/raw
+      - pipeline/export_review.py
+      - annotator
+    params:
+      - review_export
+    outs:
+      - data/review_tasks
+
+  review_import:
+    desc: The annotators' reviewed files (review.dir, a tracked input) matched to the proposals
+    cmd: endocausal review-import --params params.yaml --reviewed ${review.dir} --ingest data/ingest --proposals data/proposals/proposals.parquet --out data/review
+    deps:
+      - ${review.dir}
+      - data/proposals
+      - data/ingest
+      - pipeline/review_import.py
+      - annotator
+    params:
+      - review
+    outs:
+      - data/review

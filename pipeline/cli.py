@@ -4,6 +4,7 @@ Each stage command reads its numbers from params.yaml (the file DVC tracks), so
 ``dvc exp run -S key=value`` changes what the stage does without touching dvc.yaml.
 Heavy modules are imported inside the commands to keep ``--help`` fast.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -77,3 +78,100 @@ def bench_render_command(
     p = load_params(params)
     for organ, fps in bench_render(p, frames).items():
         typer.echo(f"render {organ}: {fps:.1f} frames/s at {p.sample.width}x{p.sample.height} (1 core)")
+
+
+@app.command()
+def propose(
+    ingest_dir: Path = typer.Option(Path("data/ingest"), "--ingest", help="ingest outputs"),
+    raw: Path = typer.Option(Path("data/raw"), help="raw recordings"),
+    out: Path = typer.Option(Path("data/proposals/proposals.parquet"), help="proposals table"),
+    params: Path = PARAMS,
+) -> None:
+    """Propose instance masks for every recording (SAM 3 or the classical proposer)."""
+    from pipeline.config import load_params
+    from pipeline.propose import propose as run_propose
+
+    p = load_params(params)
+    typer.echo(
+        f"propose ({p.propose.backend.value}): {run_propose(ingest_dir / 'recordings.parquet', raw, out, p)} "
+        f"proposals -> {out}"
+    )
+
+
+@app.command("export-review")
+def export_review_command(
+    proposals: Path = typer.Option(Path("data/proposals/proposals.parquet"), help="proposals table"),
+    ingest_dir: Path = typer.Option(Path("data/ingest"), "--ingest", help="ingest outputs"),
+    raw: Path = typer.Option(Path("data/raw"), help="raw recordings (frames for Label Studio)"),
+    out: Path = typer.Option(Path("data/review_tasks"), help="review tasks, one folder per tool"),
+    params: Path = PARAMS,
+) -> None:
+    """Export proposals as review tasks (CVAT for video, COCO, Label Studio)."""
+    from pipeline.config import load_params
+    from pipeline.export_review import export_review
+
+    n = export_review(proposals, ingest_dir, raw, out, load_params(params))
+    typer.echo(f"export-review: {n} recordings -> {out}")
+
+
+@app.command("review-import")
+def review_import_command(
+    reviewed: Path = typer.Option(None, help="reviewed files (default: params review.dir)"),
+    ingest_dir: Path = typer.Option(Path("data/ingest"), "--ingest", help="ingest outputs"),
+    proposals: Path = typer.Option(Path("data/proposals/proposals.parquet"), help="proposals table"),
+    out: Path = typer.Option(Path("data/review"), help="reviewed instances, events and report"),
+    lenient: bool = typer.Option(None, "--lenient/--strict", help="quarantine bad elements (default: params)"),
+    params: Path = PARAMS,
+) -> None:
+    """Import the annotators' reviewed files and match them to the proposals."""
+    from annotator.review import ImportFailed
+    from pipeline.config import load_params
+    from pipeline.review_import import review_import
+
+    p = load_params(params)
+    if lenient is not None:
+        p = p.model_copy(update={"review": p.review.model_copy(update={"lenient": lenient})})
+    try:
+        summary = review_import(reviewed or Path(p.review.dir), ingest_dir, proposals, out, p)
+    except ImportFailed as exc:
+        _fail(str(exc))
+    typer.echo(str(summary))
+
+
+proposals_app = typer.Typer(no_args_is_help=True, help="Proposal quality figures.")
+app.add_typer(proposals_app, name="proposals")
+
+
+@proposals_app.command("quality")
+def proposals_quality_command(
+    proposals: Path = typer.Option(Path("data/proposals/proposals.parquet"), help="proposals table"),
+    groundtruth: Path = typer.Option(Path("data/groundtruth"), help="simulator ground truth"),
+    realdata: Path = typer.Option(Path("../shared/realdata"), help="real frames with polyp masks (MANIFEST.csv)"),
+    real: bool = typer.Option(True, "--real/--no-real", help="also score the polyp detector on the real frames"),
+    fp_iou: float = typer.Option(0.1, min=0, max=1, help="below this IoU with every instance: a false positive"),
+    params: Path = PARAMS,
+) -> None:
+    """Print mean IoU per class and backend on the simulator, and polyp IoU on real frames."""
+    from pipeline.config import load_params
+    from pipeline.proposal_quality import (
+        classical_polyp_mask,
+        format_real,
+        format_simulator,
+        mean_by_dataset,
+        real_pairs,
+        real_polyp_ious,
+        simulator_quality,
+    )
+    from schemas.records import Proposal
+    from schemas.tables import read_records
+
+    p = load_params(params)
+    if real and not (realdata / "MANIFEST.csv").is_file():
+        _fail(f"{realdata}: no MANIFEST.csv (pass --realdata, or --no-real)")
+    results = simulator_quality(read_records(proposals, Proposal), groundtruth, p.propose.min_area_px, fp_iou)
+    typer.echo(f"simulator ({proposals}, instances of at least {p.propose.min_area_px} px):")
+    typer.echo(format_simulator(results))
+    if real:
+        scores = real_polyp_ious(real_pairs(realdata), classical_polyp_mask(p.propose.classical))
+        typer.echo(f"real frames ({realdata}), classical polyp detector:")
+        typer.echo(format_real(mean_by_dataset(scores)))
