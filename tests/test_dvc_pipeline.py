@@ -14,6 +14,7 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
+STAGES = ("sample", "ingest", "propose", "export_review", "review_import")
 
 
 def _run(args: list[str], cwd: Path) -> str:
@@ -23,24 +24,28 @@ def _run(args: list[str], cwd: Path) -> str:
     return done.stdout
 
 
+def _ran(output: str) -> set[str]:
+    return {stage for stage in STAGES if f"Running stage '{stage}'" in output}
+
+
+def _set_params(project: Path, **sections: dict) -> None:
+    params = yaml.safe_load((project / "params.yaml").read_text())
+    for name, values in sections.items():
+        params[name].update(values)
+    (project / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+
+
 @pytest.fixture(scope="module")
 def project(tmp_path_factory) -> Path:
     """The project's files (tracked and new, not ignored) in a fresh git repository."""
     dest = tmp_path_factory.mktemp("project")
-    files = subprocess.run(
-        ["git", "ls-files", "--cached", "--others", "--exclude-standard", "-z"],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        check=True,
-    ).stdout.split("\0")
+    listing = ["git", "ls-files", "--cached", "--others", "--exclude-standard", "-z"]
+    files = subprocess.run(listing, cwd=ROOT, capture_output=True, text=True, check=True).stdout.split("\0")
     for name in filter(None, files):
-        if (ROOT / name).is_file() and not name.startswith("data/"):
+        if (ROOT / name).is_file() and not name.startswith("data/") and name != "dvc.lock":
             (dest / name).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(ROOT / name, dest / name)
-    params = yaml.safe_load((dest / "params.yaml").read_text())
-    params["sample"].update(recordings=2, width=96, height=80)
-    (dest / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    _set_params(dest, sample={"recordings": 2, "width": 96, "height": 80})
     for args in (
         ["git", "init", "-q"],
         ["git", "add", "-A"],
@@ -51,20 +56,33 @@ def project(tmp_path_factory) -> Path:
 
 
 @pytest.mark.slow
-def test_dvc_repro_builds_the_manifest_and_reruns_only_what_changed(project):
-    _run(["dvc", "repro"], project)
+def test_dvc_repro_builds_everything_and_reruns_only_what_changed(project):
+    assert _ran(_run(["dvc", "repro"], project)) == set(STAGES)
     manifest = pq.read_table(project / "data/ingest/manifest.parquet")
     assert manifest.num_rows == 2 * 3
     assert set(manifest.column("kind").to_pylist()) == {"video", "commands", "metadata"}
-    assert "sample" in _run(["dvc", "dag"], project) and "ingest" in _run(["dvc", "dag"], project)
+    assert pq.read_table(project / "data/proposals/proposals.parquet").num_rows > 0
+    statuses = set(pq.read_table(project / "data/review/instances.parquet").column("review_status").to_pylist())
+    assert statuses <= {"accepted", "edited", "added", "deleted"} and statuses
+    dag = _run(["dvc", "dag"], project)
+    assert all(stage in dag for stage in STAGES)
 
     again = _run(["dvc", "repro"], project)
-    assert "didn't change, skipping" in again and "Running stage" not in again
+    assert "didn't change, skipping" in again and not _ran(again)
 
-    params = yaml.safe_load((project / "params.yaml").read_text())
-    params["sample"]["width"] = 112
-    (project / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
-    changed = _run(["dvc", "repro"], project)
-    assert "Running stage 'sample'" in changed and "Running stage 'ingest'" in changed
+    # The lab's way: the annotators' exports live in their own folder; a new export
+    # re-runs exactly the review import.
+    reviewed = project / "data/reviewed/cvat"
+    shutil.copytree(project / "data/annotations/cvat", reviewed)
+    _set_params(project, review={"dir": "data/reviewed/cvat"})
+    assert _ran(_run(["dvc", "repro"], project)) == {"review_import"}
+    xml = sorted(reviewed.glob("*.xml"))[0]
+    xml.write_text(xml.read_text().replace('label="lumen"', 'label="tumour"', 1))
+    _set_params(project, review={"lenient": True})
+    assert _ran(_run(["dvc", "repro"], project)) == {"review_import"}
+    assert "unknown label 'tumour'" in (project / "data/review/report.md").read_text()
+
+    _set_params(project, sample={"width": 112})
+    assert _ran(_run(["dvc", "repro"], project)) == set(STAGES)
     widths = pq.read_table(project / "data/ingest/recordings.parquet").column("width").to_pylist()
     assert widths == [112, 112]
