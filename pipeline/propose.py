@@ -15,7 +15,7 @@ from pathlib import Path
 from annotator.masks import encode_coco_rle, mask_bbox
 from pipeline.config import Params, ProposeParams, params_hash
 from pipeline.executor import map_episodes
-from pipeline.proposers.base import Proposer
+from pipeline.proposers.base import MaskProposal, Proposer
 from pipeline.raw_layout import VIDEO
 from pipeline.video import iter_video_frames
 from schemas.records import Proposal, RecordingMetadata
@@ -38,34 +38,46 @@ def proposal_id(recording_id: str, backend: ProposerBackend, track_id: int, fram
     return f"{recording_id}/{backend.value}/t{track_id}/f{frame_index}"
 
 
+def proposal_record(
+    recording_id: str,
+    p: MaskProposal,
+    backend: ProposerBackend,
+    model_id: str,
+    params_hash: str,
+    checkpoint_sha256: str | None = None,
+) -> Proposal:
+    """The stored form of one proposed mask: COCO RLE plus the provenance of its model."""
+    rle = encode_coco_rle(p.mask)
+    return Proposal(
+        proposal_id=proposal_id(recording_id, backend, p.track_id, p.frame_index),
+        recording_id=recording_id,
+        frame_index=p.frame_index,
+        track_id=p.track_id,
+        instance_class=p.instance_class,
+        mask_rle=rle.counts,
+        mask_height=rle.height,
+        mask_width=rle.width,
+        bbox=mask_bbox(p.mask),
+        area=int(p.mask.sum()),
+        score=float(p.score),
+        backend=backend,
+        model_id=model_id,
+        checkpoint_sha256=checkpoint_sha256,
+        prompt=p.prompt,
+        params_hash=params_hash,
+    )
+
+
 def recording_proposals(
     proposer: Proposer, metadata: RecordingMetadata, video: Path, params: ProposeParams
 ) -> Iterator[Proposal]:
     """Run ``proposer`` over one recording's video, streaming frames, and encode its masks."""
     digest = params_hash(params)
     for p in proposer.propose(iter_video_frames(video), metadata.frame_count):
-        area = int(p.mask.sum())
-        if area < params.min_area_px:
-            continue
-        rle = encode_coco_rle(p.mask)
-        yield Proposal(
-            proposal_id=proposal_id(metadata.recording_id, proposer.backend, p.track_id, p.frame_index),
-            recording_id=metadata.recording_id,
-            frame_index=p.frame_index,
-            track_id=p.track_id,
-            instance_class=p.instance_class,
-            mask_rle=rle.counts,
-            mask_height=rle.height,
-            mask_width=rle.width,
-            bbox=mask_bbox(p.mask),
-            area=area,
-            score=float(p.score),
-            backend=proposer.backend,
-            model_id=proposer.model_id,
-            checkpoint_sha256=proposer.checkpoint_sha256,
-            prompt=p.prompt,
-            params_hash=digest,
-        )
+        if int(p.mask.sum()) >= params.min_area_px:
+            yield proposal_record(
+                metadata.recording_id, p, proposer.backend, proposer.model_id, digest, proposer.checkpoint_sha256
+            )
 
 
 @dataclass(frozen=True)

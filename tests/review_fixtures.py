@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from annotator.masks import encode_coco_rle, mask_bbox
-from pipeline.propose import proposal_id
+from pipeline.propose import proposal_record
+from pipeline.proposers.base import MaskProposal
 from schemas.records import Intrinsics, Proposal, RecordingMetadata, RecordingSource
 from schemas.vocab import InstanceClass, Organ, ProposerBackend
 
@@ -33,22 +33,14 @@ def box_mask(x0: int, y0: int, x1: int, y1: int) -> np.ndarray:
 
 
 def proposal(
-    mask: np.ndarray, frame: int, track: int, cls: InstanceClass = InstanceClass.POLYP, recording_id: str = "rec-a"
+    mask: np.ndarray,
+    frame: int,
+    track: int,
+    cls: InstanceClass = InstanceClass.POLYP,
+    recording_id: str = "rec-a",
+    score: float = 0.8,
 ) -> Proposal:
-    rle = encode_coco_rle(mask)
-    return Proposal(
-        proposal_id=proposal_id(recording_id, ProposerBackend.CLASSICAL, track, frame),
-        recording_id=recording_id,
-        frame_index=frame,
-        track_id=track,
-        instance_class=cls,
-        mask_rle=rle.counts,
-        mask_height=rle.height,
-        mask_width=rle.width,
-        bbox=mask_bbox(mask),
-        area=int(mask.sum()),
-        score=0.8,
-        backend=ProposerBackend.CLASSICAL,
-        model_id="test",
-        params_hash="0" * 8,
+    """A stored classical proposal of ``mask``, through the propose stage's own encoder."""
+    return proposal_record(
+        recording_id, MaskProposal(frame, track, cls, mask, score), ProposerBackend.CLASSICAL, "test", "0" * 8
     )

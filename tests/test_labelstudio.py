@@ -23,11 +23,11 @@ from annotator.labelstudio import (
     read_labelstudio_export,
     result_id,
 )
-from annotator.masks import CocoRle, decode_coco_rle, encode_coco_rle, mask_bbox, mask_polygon
+from annotator.masks import CocoRle, decode_coco_rle, mask_polygon
 from annotator.review import ImportFailed
-from pipeline.propose import proposal_id
 from schemas.records import Intrinsics, Proposal, RecordingMetadata, RecordingSource
-from schemas.vocab import OPENING_SHAPE_CLASSES, InstanceClass, Organ, ProposerBackend
+from schemas.vocab import OPENING_SHAPE_CLASSES, InstanceClass, Organ
+from tests.review_fixtures import proposal
 
 INTEROP = Path("/work/shared/interop/label-studio/data_polygons.json")
 WIDTH, HEIGHT = 96, 72
@@ -57,24 +57,7 @@ def disc(cx: float, cy: float, rx: float, ry: float) -> np.ndarray:
 def make_proposal(
     mask: np.ndarray, instance_class: InstanceClass, track_id: int, frame_index: int, score: float = 0.8
 ) -> Proposal:
-    backend = ProposerBackend.CLASSICAL
-    rle = encode_coco_rle(mask)
-    return Proposal(
-        proposal_id=proposal_id(RECORDING, backend, track_id, frame_index),
-        recording_id=RECORDING,
-        frame_index=frame_index,
-        track_id=track_id,
-        instance_class=instance_class,
-        mask_rle=rle.counts,
-        mask_height=rle.height,
-        mask_width=rle.width,
-        bbox=mask_bbox(mask),
-        area=int(mask.sum()),
-        score=score,
-        backend=backend,
-        model_id="classical-test-1",
-        params_hash="0" * 64,
-    )
+    return proposal(mask, frame_index, track_id, instance_class, RECORDING, score)
 
 
 def frame_proposals() -> list[Proposal]:
@@ -147,7 +130,7 @@ def test_tasks_one_per_frame_with_predictions_in_percent(metadata: dict[str, Rec
     first = tasks[0]
     assert first["data"]["image"] == image_url(RECORDING, 0)
     [prediction] = first["predictions"]
-    assert prediction["model_version"] == "classical:classical-test-1"
+    assert prediction["model_version"] == "classical:test"
     assert prediction["score"] == 0.6
     results = prediction["result"]
     assert [r["value"]["polygonlabels"] for r in results] == [["polyp"], ["ulcer"], ["stenosis"]]
@@ -180,8 +163,8 @@ def test_round_trip_of_accepted_predictions(tmp_path: Path, metadata: dict[str, 
     assert [(i.frame_index, i.instance_class, i.proposal_id) for i in result.instances] == [
         (p.frame_index, p.instance_class, p.proposal_id) for p in expected
     ]
-    for instance, proposal in zip(result.instances, expected, strict=True):
-        outline = mask_polygon(decode_coco_rle(CocoRle(proposal.mask_rle, HEIGHT, WIDTH)))
+    for instance, expected_proposal in zip(result.instances, expected, strict=True):
+        outline = mask_polygon(decode_coco_rle(CocoRle(expected_proposal.mask_rle, HEIGHT, WIDTH)))
         np.testing.assert_allclose(instance.polygon, outline, atol=1e-9)
         assert instance.source == SOURCE and instance.recording_id == RECORDING
         assert instance.reviewer == REVIEWER

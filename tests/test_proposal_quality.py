@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from annotator.masks import encode_coco_rle, mask_bbox
 from pipeline.cli import app
 from pipeline.config import Params, load_params
 from pipeline.phantom.sample import write_sample
@@ -25,6 +24,7 @@ from pipeline.propose import make_proposer, recording_proposals
 from schemas.records import Proposal, RecordingMetadata
 from schemas.tables import read_records, write_table
 from schemas.vocab import InstanceClass, ProposerBackend
+from tests.review_fixtures import proposal
 
 REALDATA = Path(__file__).resolve().parents[2] / "shared" / "realdata"
 needs_realdata = pytest.mark.skipif(
@@ -61,23 +61,7 @@ def test_each_instance_takes_its_best_proposal_of_its_class():
 
 
 def _proposal(recording: str, frame: int, track: int, cls: InstanceClass, mask: np.ndarray) -> Proposal:
-    rle = encode_coco_rle(mask)
-    return Proposal(
-        proposal_id=f"{recording}/classical/t{track}/f{frame}",
-        recording_id=recording,
-        frame_index=frame,
-        track_id=track,
-        instance_class=cls,
-        mask_rle=rle.counts,
-        mask_height=rle.height,
-        mask_width=rle.width,
-        bbox=mask_bbox(mask),
-        area=int(mask.sum()),
-        score=0.5,
-        backend=ProposerBackend.CLASSICAL,
-        model_id="endocausal-classical-1",
-        params_hash="x",
-    )
+    return proposal(mask, frame, track, cls, recording, 0.5)
 
 
 def test_simulator_quality_reads_instance_maps(tmp_path):
