@@ -2,8 +2,11 @@
 # `dvc exp run -S key=value` re-runs exactly the stages that depend on a key.
 seed: 20261212
 
-executor:
-  workers: 2              # local worker processes for per-recording work
+executor:                 # how every per-episode stage runs; results are the same either way
+  backend: local          # local (process pool on this machine) | ray (Ray tasks)
+  workers: 2              # episodes at once: local processes, or Ray tasks and a local Ray instance's CPUs
+  ray_address: null       # null: start a local Ray instance | auto | host:port | ray://host:port (join a cluster)
+  ray_num_cpus_per_task: 1.0
 
 sample:                   # the embedded sample: simulated phantom recordings
   recordings: 8           # alternates esophagus / colon; opening shapes cycle over all five
@@ -122,4 +125,7 @@ review:
 
 labels:
   tau_a: 40               # px, motion-action threshold (SPEC §3.7)
-  stride: 4
+  stride: 4               # a decision every 4th frame
+  write_margin: 0.25      # memory write when the visible area beats the best so far by 25 %
+  polyp_margin_px: 24     # a polyp hull this near the centre-to-target path: avoid_polyp_contact
+  centre_fraction: 0.15   # spatial words: the centre band spans +-15 % of width / height

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 from pathlib import Path
+from typing import Literal
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
@@ -16,7 +17,18 @@ class _Section(BaseModel):
 
 
 class ExecutorParams(_Section):
-    workers: int = Field(2, ge=1, description="local worker processes for per-recording work")
+    """How every per-episode stage runs (pipeline/executor.py); results never depend on it."""
+
+    backend: Literal["local", "ray"] = Field("local", description="local: a process pool here; ray: Ray tasks")
+    workers: int = Field(
+        2, ge=1, description="episodes at once: local processes, or Ray tasks (and a Ray instance's CPUs)"
+    )
+    ray_address: str | None = Field(
+        None,
+        pattern=r"^(auto|(ray://)?[\w.-]+:\d{1,5})$",
+        description="None: start a local Ray instance with `workers` CPUs; auto, host:port or ray://host:port: join",
+    )
+    ray_num_cpus_per_task: float = Field(1.0, gt=0, description="CPUs Ray reserves for each episode task")
 
 
 class SampleParams(_Section):
@@ -83,6 +95,9 @@ class IngestParams(_Section):
 class LabelParams(_Section):
     tau_a: float = Field(40, gt=0, description="px, motion-action threshold (SPEC 3.7)")
     stride: int = Field(4, ge=1, description="decision stride in frames")
+    write_margin: float = Field(0.25, ge=0, description="memory write: area exceeds the best so far by this fraction")
+    polyp_margin_px: float = Field(24, ge=0, description="a polyp this near the path gives avoid_polyp_contact")
+    centre_fraction: float = Field(0.15, gt=0, lt=0.5, description="spatial words: half-width of the centre band")
 
 
 class Sam3Params(_Section):

@@ -80,7 +80,7 @@ def ingest(raw_root: str | Path, out_dir: str | Path, params: Params) -> IngestS
     raw_root, out_dir = Path(raw_root), Path(out_dir)
     directories = discover_recordings(raw_root)
     check = functools.partial(check_recording, expected_fps=params.ingest.fps)
-    checks = list(map_episodes(check, directories, params.executor.workers, desc="ingest"))
+    checks = list(map_episodes(check, directories, params.executor, desc="ingest"))
     problems = [problem for result in checks for problem in result.problems]
     if problems:
         broken = sum(bool(result.problems) for result in checks)

@@ -102,8 +102,6 @@ def propose(recordings_table: Path, raw_root: Path, out: Path, params: Params) -
     """Proposals for every ingested recording, one worker process per recording at a time."""
     recordings = read_records(recordings_table, RecordingMetadata)
     jobs = [_Job(m, raw_root / m.recording_id / VIDEO, params.propose) for m in recordings]
-    proposals = [
-        p for batch in map_episodes(_propose_job, jobs, params.executor.workers, desc="propose") for p in batch
-    ]
+    proposals = [p for batch in map_episodes(_propose_job, jobs, params.executor, desc="propose") for p in batch]
     write_table(proposals, Proposal, out)
     return len(proposals)

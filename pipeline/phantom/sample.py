@@ -129,7 +129,7 @@ def write_sample(params: Params, raw: Path, annotations: Path, truth: Path) -> l
         for path in (raw_tmp, ann_tmp, gt_tmp):
             path.mkdir(parents=True)
         jobs = [(spec, params, raw_tmp, ann_tmp, gt_tmp) for spec in specs]
-        written = list(map_episodes(_simulate_and_write, jobs, params.executor.workers, desc="sample"))
+        written = list(map_episodes(_simulate_and_write, jobs, params.executor, desc="sample"))
     frames = sum(n for _, n in written)
     print(f"sample: {len(written)} recordings, {frames} frames -> {raw}, {annotations}, {truth}")
     return written
