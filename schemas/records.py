@@ -320,6 +320,44 @@ class Episode(Record):
         return self
 
 
+class Hull(Record):
+    """The convex hull of one reviewed (not deleted) instance polygon, with its derived geometry.
+
+    ``hull`` is the exterior ring without the repeated closing point, counter-clockwise in
+    shapely's convention (positive shoelace area in the image's x, y; y points down, so on
+    screen the ring runs clockwise). ``annotation_id`` is the source InstanceAnnotation.
+    """
+
+    SCHEMA_NAME: ClassVar[str] = "Hull"
+    SORT_KEY: ClassVar[tuple[str, ...]] = ("recording_id", "frame_index", "instance_class", "annotation_id")
+
+    annotation_id: NonEmpty
+    recording_id: Identifier
+    frame_index: FrameIndex
+    instance_class: InstanceClass
+    track_id: int
+    hull: Annotated[list[Point], Field(min_length=3)]
+    centroid_x: Pixels
+    centroid_y: Pixels
+    area: Annotated[FiniteFloat, Field(gt=0, description="px^2")]
+    bbox: Annotated[list[FiniteFloat], Field(min_length=4, max_length=4, description="x, y, w, h pixels")]
+    needs_review: bool
+    review_status: ReviewStatus | None = None
+
+    @model_validator(mode="after")
+    def _check(self) -> Self:
+        if self.review_status is ReviewStatus.DELETED:
+            raise ValueError("a deleted instance has no hull")
+        if self.hull[0] == self.hull[-1]:
+            raise ValueError("hull must not repeat its closing point")
+        ring = self.hull + self.hull[:1]
+        if sum(x0 * y1 - x1 * y0 for (x0, y0), (x1, y1) in zip(ring, ring[1:])) <= 0:
+            raise ValueError("hull must be counter-clockwise with positive area")
+        if self.bbox[2] <= 0 or self.bbox[3] <= 0:
+            raise ValueError("bbox width and height must be positive")
+        return self
+
+
 RECORD_MODELS: tuple[type[Record], ...] = (
     Intrinsics,
     RecordingMetadata,
@@ -330,4 +368,5 @@ RECORD_MODELS: tuple[type[Record], ...] = (
     Event,
     Decision,
     Episode,
+    Hull,
 )

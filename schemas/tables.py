@@ -46,25 +46,31 @@ def write_table(rows: Iterable[R] | Iterable[Mapping[str, Any]], model: type[R],
     ]
     table = _sorted(pa.Table.from_batches(batches, schema=schema), model)
     with atomic_path(path) as tmp:
-        pq.write_table(table, tmp, compression="zstd")
+        pq.write_table(table, tmp, compression="zstd", row_group_size=_BATCH_ROWS)
     return path
 
 
-def read_table(path: str | Path, model: type[Record]) -> pa.Table:
-    """Read a Parquet table after checking its schema and every row against ``model``."""
-    table, _ = _load(Path(path), model, keep_records=False)
+def read_table(path: str | Path, model: type[Record], where: Mapping[str, Any] | None = None) -> pa.Table:
+    """Read a Parquet table after checking its schema and every row against ``model``.
+
+    ``where`` keeps only rows whose columns equal the given values (e.g. one recording);
+    row groups that cannot match are skipped, so one episode is read without the rest.
+    Row numbers in errors then count the kept rows.
+    """
+    table, _ = _load(Path(path), model, keep_records=False, where=where)
     return table
 
 
-def read_records(path: str | Path, model: type[R]) -> list[R]:
-    """Read a Parquet table as validated ``model`` instances, in file order."""
-    _, records = _load(Path(path), model, keep_records=True)
+def read_records(path: str | Path, model: type[R], where: Mapping[str, Any] | None = None) -> list[R]:
+    """Read a Parquet table as validated ``model`` instances, in file order (``where`` as read_table)."""
+    _, records = _load(Path(path), model, keep_records=True, where=where)
     return records
 
 
-def _load(path: Path, model: type[R], keep_records: bool) -> tuple[pa.Table, list[R]]:
+def _load(path: Path, model: type[R], keep_records: bool, where: Mapping[str, Any] | None) -> tuple[pa.Table, list[R]]:
+    filters = [(column, "==", value) for column, value in where.items()] if where else None
     try:
-        table = pq.read_table(path)
+        table = pq.read_table(path, filters=filters)
     except (OSError, pa.ArrowException) as exc:
         raise SchemaValidationError(f"{path}: cannot read Parquet table: {exc}") from exc
     _check_schema(path, table.schema, model)

@@ -23,6 +23,7 @@ from schemas.records import (
     Episode,
     Event,
     FrameRecord,
+    Hull,
     InstanceAnnotation,
     Intrinsics,
     ManifestEntry,
@@ -193,6 +194,24 @@ def _proposals() -> list[Proposal]:
     ]
 
 
+def _hulls() -> list[Hull]:
+    fields: dict[str, Any] = dict(
+        recording_id="r01",
+        frame_index=3,
+        track_id=0,
+        hull=[[0.0, 0.0], [4.0, 0.0], [4.0, 4.0], [0.0, 4.0]],
+        centroid_x=2.0,
+        centroid_y=2.0,
+        area=16.0,
+        bbox=[0.0, 0.0, 4.0, 4.0],
+        needs_review=False,
+    )
+    return [
+        Hull(annotation_id="a2", instance_class="polyp", review_status="edited", **fields),
+        Hull(annotation_id="a1", instance_class="stenosis", **{**fields, "needs_review": True}),
+    ]
+
+
 def _examples() -> dict[type[Record], list[Record]]:
     """Two or more valid records per model, Optional fields both set and unset, unsorted."""
     no_geometry = dict(geometry_available=False, opening_shape="not observable")
@@ -213,6 +232,7 @@ def _examples() -> dict[type[Record], list[Record]]:
         Event: _events(),
         Decision: [_decision(3), _decision(1), _decision(2, **teleop, **no_geometry)],
         Episode: _episodes(),
+        Hull: _hulls(),
     }
 
 
