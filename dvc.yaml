@@ -75,3 +75,28 @@ stages:
       - review
     outs:
       - data/review
+
+  hulls:
+    desc: Convex hull, centroid, area and bounding box of every reviewed (not deleted) instance
+    cmd: endocausal hulls --params params.yaml --instances data/review/instances.parquet --out data/labels/hulls.parquet
+    deps:
+      - data/review
+      - pipeline/hulls.py
+      - schemas/records.py
+    outs:
+      - data/labels/hulls.parquet
+
+  labels:
+    desc: Per-decision labels (SPEC 3.5-3.13) and per-episode report targets
+    cmd: endocausal labels --params params.yaml --hulls data/labels/hulls.parquet --review data/review --ingest data/ingest --out data/labels
+    deps:
+      - data/labels/hulls.parquet
+      - data/review
+      - data/ingest
+      - pipeline/labels.py
+      - pipeline/rules
+    params:
+      - labels
+    outs:
+      - data/labels/decisions.parquet
+      - data/labels/episodes.parquet

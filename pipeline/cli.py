@@ -175,3 +175,37 @@ def proposals_quality_command(
         scores = real_polyp_ious(real_pairs(realdata), classical_polyp_mask(p.propose.classical))
         typer.echo(f"real frames ({realdata}), classical polyp detector:")
         typer.echo(format_real(mean_by_dataset(scores)))
+
+
+@app.command("hulls")
+def hulls_command(
+    instances: Path = typer.Option(Path("data/review/instances.parquet"), help="reviewed instances table"),
+    out: Path = typer.Option(Path("data/labels/hulls.parquet"), help="convex hulls table"),
+    params: Path = PARAMS,
+) -> None:
+    """Convex hull, centroid, area and bounding box of every reviewed instance."""
+    from pipeline.config import load_params
+    from pipeline.hulls import hulls
+
+    typer.echo(f"{hulls(instances, out, load_params(params))} -> {out}")
+
+
+@app.command()
+def labels(
+    hulls: Path = typer.Option(Path("data/labels/hulls.parquet"), help="convex hulls of the reviewed instances"),
+    review: Path = typer.Option(Path("data/review"), help="review-import outputs (events, instances)"),
+    ingest_dir: Path = typer.Option(Path("data/ingest"), "--ingest", help="ingest outputs"),
+    out: Path = typer.Option(Path("data/labels"), help="folder of decisions.parquet and episodes.parquet"),
+    params: Path = PARAMS,
+) -> None:
+    """Label every episode: navigation states, actions, reconstruction, safety, memory, reasoning."""
+    from pipeline.config import load_params
+    from pipeline.labels import label
+    from pipeline.rules.opening_shape import OpeningShapeError
+    from pipeline.rules.timeline import TimelineError
+
+    try:
+        episodes, decisions = label(hulls, review, ingest_dir, out, load_params(params))
+    except (TimelineError, OpeningShapeError) as exc:
+        _fail(str(exc))
+    typer.echo(f"labels: {episodes} episodes, {decisions} decisions -> {out}")

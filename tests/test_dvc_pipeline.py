@@ -14,7 +14,7 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
-STAGES = ("sample", "ingest", "propose", "export_review", "review_import")
+STAGES = ("sample", "ingest", "propose", "export_review", "review_import", "hulls", "labels")
 
 
 def _run(args: list[str], cwd: Path) -> str:
@@ -62,6 +62,11 @@ def test_dvc_repro_builds_everything_and_reruns_only_what_changed(project):
     assert manifest.num_rows == 2 * 3
     assert set(manifest.column("kind").to_pylist()) == {"video", "commands", "metadata"}
     assert pq.read_table(project / "data/proposals/proposals.parquet").num_rows > 0
+    decisions = pq.read_table(project / "data/labels/decisions.parquet")
+    assert decisions.num_rows > 0 and set(decisions.column("episode_id").to_pylist()) == {
+        f"sim-{i:03d}-{organ}-original" for i, organ in ((0, "esophagus"), (1, "colon"))
+    }
+    assert pq.read_table(project / "data/labels/episodes.parquet").num_rows == 2
     statuses = set(pq.read_table(project / "data/review/instances.parquet").column("review_status").to_pylist())
     assert statuses <= {"accepted", "edited", "added", "deleted"} and statuses
     dag = _run(["dvc", "dag"], project)
@@ -79,8 +84,11 @@ def test_dvc_repro_builds_everything_and_reruns_only_what_changed(project):
     xml = sorted(reviewed.glob("*.xml"))[0]
     xml.write_text(xml.read_text().replace('label="lumen"', 'label="tumour"', 1))
     _set_params(project, review={"lenient": True})
-    assert _ran(_run(["dvc", "repro"], project)) == {"review_import"}
+    assert _ran(_run(["dvc", "repro"], project)) == {"review_import", "hulls", "labels"}
     assert "unknown label 'tumour'" in (project / "data/review/report.md").read_text()
+
+    experiment = _run(["dvc", "exp", "run", "-S", "labels.tau_a=30"], project)
+    assert _ran(experiment) == {"labels"}, "a labelling parameter re-runs only labelling"
 
     _set_params(project, sample={"width": 112})
     assert _ran(_run(["dvc", "repro"], project)) == set(STAGES)

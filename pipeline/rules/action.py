@@ -13,3 +13,22 @@ def motion_action(dx: float, dy: float, tau_a: float) -> MotionAction:
     if not horizontal and not vertical:
         return MotionAction.FORWARD
     return MotionAction("_".join(part for part in (vertical, horizontal) if part))
+
+
+def labelled_action(
+    offset: tuple[float, float] | None,
+    teleop: MotionAction,
+    recovering: bool,
+    terminated: bool,
+    tau_a: float,
+) -> MotionAction:
+    """a_k with the overrides of SPEC §3.7, in priority: termination gives ``stop``, a
+    recovery interval ``backward``; otherwise the rule on the target's offset, or the
+    logged teleoperation command when no target is annotated."""
+    if terminated:
+        return MotionAction.STOP
+    if recovering:
+        return MotionAction.BACKWARD
+    if offset is None:
+        return teleop
+    return motion_action(offset[0], offset[1], tau_a)

@@ -1,0 +1,232 @@
+"""Labels stage (SPEC §3.5-3.13): per-decision labels and per-episode report targets.
+
+For each episode, decisions are every ``labels.stride``-th frame from the usable-view
+boundary on (step k on 0-based frame stride*(k-1)), plus a transition sample on every
+timeline event frame off the stride. Each label at a sample uses only the hulls and
+events at or before its frame: the lesion memory and the executed reconstruction state
+advance with the stride decisions, and transition samples read them without advancing.
+Episodes are labelled independently, streamed one at a time per worker.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from pipeline.config import LabelParams, Params, params_hash
+from pipeline.executor import map_episodes
+from pipeline.rules import RULE_VERSION
+from pipeline.rules.action import labelled_action
+from pipeline.rules.lesion_memory import LesionMemory
+from pipeline.rules.opening_shape import episode_opening_shape, step_opening_shape
+from pipeline.rules.reasoning import SeenInstance, reasoning_text
+from pipeline.rules.reconstruction import executed_state, reconstruction_action
+from pipeline.rules.safety import safety_constraint
+from pipeline.rules.timeline import ORDER, Timeline, episode_timeline, navigation_state, recovery_at
+from schemas.records import Decision, Episode, Event, FrameRecord, Hull, InstanceAnnotation, RecordingMetadata
+from schemas.tables import read_records, write_table
+from schemas.vocab import InstanceClass, LesionClass, ReconstructionState, TargetSource
+
+ORIGINAL = "original"
+
+
+@dataclass(frozen=True)
+class EpisodeInputs:
+    """Everything one episode's labels depend on."""
+
+    metadata: RecordingMetadata
+    events: Sequence[Event]
+    hulls: Sequence[Hull]
+    commands: Sequence[FrameRecord]
+    opening_shapes: Sequence[InstanceAnnotation]  # the episode's stenosis annotations
+
+
+def episode_id(recording_id: str, variant: str = ORIGINAL) -> str:
+    return f"{recording_id}-{variant}"
+
+
+def sample_frames(timeline: Timeline, frame_count: int, stride: int) -> list[tuple[int, bool]]:
+    """(frame, is_transition) of every labelled sample, in frame order."""
+    first = -(-timeline.usable_view // stride) * stride
+    samples = [(f, False) for f in range(first, frame_count, stride)]
+    events = {
+        timeline.usable_view,
+        timeline.stenosis_confirmation,
+        timeline.reconstruction_start,
+        timeline.stenosis_entry,
+        timeline.reconstruction_stop,
+        timeline.termination,
+    } | ({timeline.distal_end_confirmation} if timeline.distal_end_confirmation is not None else set())
+    samples += [(f, True) for f in sorted(events) if f % stride and f < frame_count]
+    return sorted(samples)
+
+
+def _largest(hulls: Sequence[Hull], cls: InstanceClass) -> Hull | None:
+    of_class = [h for h in hulls if h.instance_class is cls]
+    return max(of_class, key=lambda h: (h.area, h.annotation_id)) if of_class else None
+
+
+def label_episode(
+    inputs: EpisodeInputs, params: LabelParams, variant: str = ORIGINAL
+) -> tuple[list[Decision], Episode]:
+    """The decisions and the episode record of one episode."""
+    meta = inputs.metadata
+    eid = episode_id(meta.recording_id, variant)
+    timeline = episode_timeline(eid, inputs.events)
+    shape = episode_opening_shape(eid, (a.opening_shape for a in inputs.opening_shapes))
+    hulls_at: dict[int, list[Hull]] = defaultdict(list)
+    for h in inputs.hulls:
+        hulls_at[h.frame_index].append(h)
+    teleop = {c.frame_index: c.action for c in inputs.commands}
+    width, height = meta.width, meta.height
+    centre = (width / 2, height / 2)
+    digest = params_hash(params)
+    memory = LesionMemory(params.write_margin)
+    state = ReconstructionState.OFF
+    decisions = []
+    for frame, is_transition in sample_frames(timeline, meta.frame_count, params.stride):
+        nav = navigation_state(timeline, frame)
+        hulls = sorted(hulls_at.get(frame, []), key=lambda h: h.annotation_id)
+        target = _largest(hulls, InstanceClass.STENOSIS) or _largest(hulls, InstanceClass.LUMEN)
+        source = TargetSource(target.instance_class.value) if target else TargetSource.TELEOP
+        offset = (target.centroid_x - centre[0], target.centroid_y - centre[1]) if target else None
+        recovery = recovery_at(timeline, frame)
+        action = labelled_action(
+            offset, teleop[frame], recovery is not None, frame >= timeline.termination, params.tau_a
+        )
+        polyps = [h for h in hulls if h.instance_class is InstanceClass.POLYP]
+        safety = safety_constraint(
+            recovery,
+            [h.hull for h in polyps],
+            centre,
+            (target.centroid_x, target.centroid_y) if target else None,
+            params.polyp_margin_px,
+        )
+        areas = {
+            LesionClass(h.instance_class.value): h.area
+            for h in sorted(hulls, key=lambda h: h.area)
+            if h.instance_class is not InstanceClass.LUMEN
+        }
+        present, write = memory.labels(areas) if is_transition else memory.observe(areas)
+        new_state = executed_state(state, nav)
+        geometry = new_state is ReconstructionState.ON and variant == ORIGINAL
+        seen = [SeenInstance(h.instance_class, h.centroid_x - centre[0], h.centroid_y - centre[1]) for h in hulls]
+        decisions.append(
+            Decision(
+                episode_id=eid,
+                recording_id=meta.recording_id,
+                variant=variant,
+                step=frame // params.stride + 1,
+                frame_index=frame,
+                is_transition=is_transition,
+                image_width=width,
+                image_height=height,
+                target_source=source,
+                target_cx=target.centroid_x if target else None,
+                target_cy=target.centroid_y if target else None,
+                motion_action=action,
+                navigation_state=nav,
+                safety_constraint=safety,
+                reconstruction_action=reconstruction_action(
+                    timeline, frame, frame + (1 if is_transition else params.stride)
+                ),
+                reconstruction_state_prev=state,
+                reconstruction_state=new_state,
+                geometry_available=geometry,
+                opening_shape=step_opening_shape(shape, geometry),
+                reasoning=reasoning_text(
+                    seen, source, offset, nav, safety, action, width, height, params.centre_fraction
+                ),
+                lesion_present_polyp=present[LesionClass.POLYP],
+                lesion_present_ulcer=present[LesionClass.ULCER],
+                lesion_present_stenosis=present[LesionClass.STENOSIS],
+                write_polyp=write[LesionClass.POLYP],
+                write_ulcer=write[LesionClass.ULCER],
+                write_stenosis=write[LesionClass.STENOSIS],
+                needs_review=any(h.needs_review for h in hulls),
+                rule_version=RULE_VERSION,
+                params_hash=digest,
+                source_annotation_ids=[h.annotation_id for h in hulls],
+            )
+        )
+        if not is_transition:
+            state = new_state
+    classes = {h.instance_class for h in inputs.hulls}
+    episode = Episode(
+        episode_id=eid,
+        recording_id=meta.recording_id,
+        organ=meta.organ,
+        variant=variant,
+        frame_count=meta.frame_count,
+        first_decision_frame=decisions[0].frame_index,
+        n_steps=sum(not d.is_transition for d in decisions),
+        termination=timeline.outcome,
+        opening_shape=shape,
+        report_polyp_present=InstanceClass.POLYP in classes,
+        report_ulcer_present=InstanceClass.ULCER in classes,
+        report_stenosis_present=InstanceClass.STENOSIS in classes,
+        needs_review=any(h.needs_review for h in inputs.hulls),
+        events=sorted(
+            inputs.events,
+            key=lambda e: (e.frame_index, ORDER.index(e.event_type) if e.event_type in ORDER else len(ORDER)),
+        ),
+    )
+    return decisions, episode
+
+
+@dataclass(frozen=True)
+class _Job:
+    metadata: RecordingMetadata
+    hulls: Path
+    events: Path
+    instances: Path
+    frames: Path
+    params: LabelParams
+
+
+def _label_job(job: _Job) -> tuple[list[Decision], Episode]:
+    """Read one episode's inputs (only its rows) and label it."""
+    where = {"recording_id": job.metadata.recording_id}
+    stenosis = [
+        a
+        for a in read_records(job.instances, InstanceAnnotation, where)
+        if a.instance_class is InstanceClass.STENOSIS and a.review_status.value != "deleted"
+    ]
+    inputs = EpisodeInputs(
+        job.metadata,
+        read_records(job.events, Event, where),
+        read_records(job.hulls, Hull, where),
+        read_records(job.frames, FrameRecord, where),
+        stenosis,
+    )
+    return label_episode(inputs, job.params)
+
+
+def _decisions(batches: Iterator[tuple[list[Decision], Episode]], episodes: list[Episode]) -> Iterator[Decision]:
+    for decisions, episode in batches:
+        episodes.append(episode)
+        yield from decisions
+
+
+def label(hulls: Path, review_dir: Path, ingest_dir: Path, out_dir: Path, params: Params) -> tuple[int, int]:
+    """Decisions and episodes tables for every recording; returns (episodes, decisions)."""
+    recordings = read_records(ingest_dir / "recordings.parquet", RecordingMetadata)
+    jobs = [
+        _Job(
+            m,
+            hulls,
+            review_dir / "events.parquet",
+            review_dir / "instances.parquet",
+            ingest_dir / "frames.parquet",
+            params.labels,
+        )
+        for m in recordings
+    ]
+    episodes: list[Episode] = []
+    decisions = list(_decisions(map_episodes(_label_job, jobs, params.executor, desc="labels"), episodes))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    write_table(decisions, Decision, out_dir / "decisions.parquet")
+    write_table(episodes, Episode, out_dir / "episodes.parquet")
+    return len(episodes), len(decisions)

@@ -1,0 +1,227 @@
+"""The labelling rules of SPEC §3.5-3.12, each checked against hand-worked cases."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline.config import LabelParams
+from pipeline.labels import label_episode, sample_frames
+from pipeline.rules.action import labelled_action, motion_action
+from pipeline.rules.lesion_memory import LesionMemory
+from pipeline.rules.opening_shape import OpeningShapeError, episode_opening_shape, step_opening_shape
+from pipeline.rules.reasoning import spatial_word
+from pipeline.rules.reconstruction import executed_state, reconstruction_action
+from pipeline.rules.safety import safety_constraint
+from pipeline.rules.timeline import TimelineError, episode_timeline, navigation_state, recovery_at
+from schemas.vocab import (
+    EventType,
+    InstanceClass,
+    LesionClass,
+    MotionAction,
+    NavigationState,
+    OpeningShape,
+    ReconstructionAction,
+    ReconstructionState,
+    RecoveryKind,
+    SafetyConstraint,
+    Termination,
+)
+from tests.label_fixtures import Box, event, inputs, timeline_events
+
+FRAMES = [3, 10, 20, 30, 40, 44, 50]  # usable, confirm, recon start, entry, distal, recon stop, termination
+N = NavigationState
+
+
+def test_navigation_state_follows_the_timeline():
+    t = episode_timeline("ep", timeline_events(FRAMES))
+    expected = {
+        2: None,
+        3: N.EXPLORE_LUMEN,
+        9: N.EXPLORE_LUMEN,
+        10: N.ALIGN_STENOSIS,
+        20: N.PREPARE_STENOSIS_ENTRY,
+        29: N.PREPARE_STENOSIS_ENTRY,
+        30: N.TRAVERSE_STENOSIS,
+        39: N.TRAVERSE_STENOSIS,
+        40: N.CONFIRM_STENOSIS_END,
+        49: N.CONFIRM_STENOSIS_END,
+        50: N.COMPLETED,
+        80: N.COMPLETED,
+    }
+    assert {f: navigation_state(t, f) for f in expected} == expected
+    no_distal = episode_timeline("ep", timeline_events([3, 10, 20, 30, 44, 50], distal=False))
+    assert navigation_state(no_distal, 43) is N.TRAVERSE_STENOSIS
+    assert navigation_state(no_distal, 44) is N.CONFIRM_STENOSIS_END
+    aborted = episode_timeline("ep", timeline_events(FRAMES, outcome=Termination.INCOMPLETE))
+    assert navigation_state(aborted, 50) is N.TERMINATED
+
+
+@pytest.mark.parametrize(
+    "events, needles",
+    [
+        (timeline_events(FRAMES)[1:], ["episode ep", "missing required event(s): usable_view"]),
+        (
+            timeline_events(FRAMES) + [event(EventType.STENOSIS_ENTRY, 33)],
+            ["duplicated stenosis_entry: stenosis_entry@30 and stenosis_entry@33"],
+        ),
+        (
+            timeline_events([3, 25, 20, 30, 40, 44, 50]),
+            ["out of order: reconstruction_start@20 comes before stenosis_confirmation@25"],
+        ),
+        (
+            timeline_events(FRAMES, recoveries=((1, 4, RecoveryKind.WALL_PROXIMITY),)),
+            ["recovery recovery@1-4 lies outside"],
+        ),
+        (
+            timeline_events(
+                FRAMES, recoveries=((5, 9, RecoveryKind.WALL_PROXIMITY), (9, 12, RecoveryKind.POOR_VISIBILITY))
+            ),
+            ["recovery intervals overlap: recovery@5-9 and recovery@9-12"],
+        ),
+    ],
+)
+def test_invalid_timelines_name_the_episode_and_events(events, needles):
+    with pytest.raises(TimelineError) as error:
+        episode_timeline("ep", events)
+    for needle in needles:
+        assert needle in str(error.value)
+
+
+@pytest.mark.parametrize(
+    "dx, dy, action",
+    [
+        (0, 0, "forward"),
+        (40, -40, "forward"),
+        (41, 0, "right"),
+        (-41, 0, "left"),
+        (0, 41, "down"),
+        (0, -41, "up"),
+        (50, -60, "up_right"),
+        (-50, 60, "down_left"),
+        (-90, -90, "up_left"),
+        (90, 90, "down_right"),
+    ],
+)
+def test_motion_action_rule(dx, dy, action):
+    assert motion_action(dx, dy, 40) is MotionAction(action)
+
+
+def test_overrides_take_priority():
+    teleop = MotionAction.LEFT
+    assert labelled_action((100, 0), teleop, recovering=True, terminated=True, tau_a=40) is MotionAction.STOP
+    assert labelled_action((100, 0), teleop, recovering=True, terminated=False, tau_a=40) is MotionAction.BACKWARD
+    assert labelled_action((100, 0), teleop, recovering=False, terminated=False, tau_a=40) is MotionAction.RIGHT
+    assert labelled_action(None, teleop, recovering=False, terminated=False, tau_a=40) is teleop
+
+
+def test_reconstruction_command_and_state():
+    t = episode_timeline("ep", timeline_events([3, 10, 21, 30, 40, 44, 50]))
+    assert reconstruction_action(t, 20, 24) is ReconstructionAction.ACTIVATE_3D, "the decision covering frame 21"
+    assert reconstruction_action(t, 21, 22) is ReconstructionAction.ACTIVATE_3D, "its transition sample"
+    assert reconstruction_action(t, 24, 28) is ReconstructionAction.NO_CHANGE
+    assert reconstruction_action(t, 44, 48) is ReconstructionAction.DEACTIVATE_3D
+    on, off = ReconstructionState.ON, ReconstructionState.OFF
+    assert executed_state(off, N.ALIGN_STENOSIS) is off and executed_state(on, N.ALIGN_STENOSIS) is on
+    assert executed_state(off, N.PREPARE_STENOSIS_ENTRY) is on and executed_state(off, N.TRAVERSE_STENOSIS) is on
+    for state in (N.CONFIRM_STENOSIS_END, N.COMPLETED, N.TERMINATED):
+        assert executed_state(on, state) is off
+
+
+def test_safety_constraint_priority_and_polyp_distance():
+    polyp = np.array([[100, 10], [120, 10], [120, 30], [100, 30]], float)  # 20 px above the path y = 50
+    centre, target = (50.0, 50.0), (150.0, 50.0)
+    assert safety_constraint(None, [polyp], centre, target, 20.0) is SafetyConstraint.AVOID_POLYP_CONTACT
+    assert safety_constraint(None, [polyp], centre, target, 19.0) is SafetyConstraint.NONE
+    assert safety_constraint(None, [polyp], centre, None, 50.0) is SafetyConstraint.NONE, "only the centre: 53.9 px"
+    assert (
+        safety_constraint(RecoveryKind.WALL_PROXIMITY, [polyp], centre, target, 20)
+        is SafetyConstraint.KEEP_WALL_CLEARANCE
+    )
+    assert safety_constraint(RecoveryKind.POOR_VISIBILITY, [], centre, target, 20) is (
+        SafetyConstraint.WITHDRAW_POOR_VISIBILITY
+    )
+
+
+def test_memory_writes_on_first_sighting_and_on_a_larger_view():
+    memory = LesionMemory(write_margin=0.25)
+    polyp = LesionClass.POLYP
+    seq = [{}, {polyp: 100.0}, {polyp: 120.0}, {polyp: 151.0}, {}, {polyp: 160.0}, {polyp: 201.0}]
+    writes = [memory.observe(areas)[1][polyp] for areas in seq]
+    assert writes == [False, True, False, True, False, False, True], "best so far: 100, 120, 151, 151, 160"
+    present, write = memory.labels({LesionClass.ULCER: 5.0})
+    assert present[LesionClass.ULCER] and write[LesionClass.ULCER] and not present[polyp]
+    assert LesionClass.ULCER not in memory.best, "labels() does not advance the memory"
+
+
+def test_opening_shape_rules():
+    assert episode_opening_shape("ep", [None, OpeningShape.SLIT_LIKE]) is OpeningShape.SLIT_LIKE
+    with pytest.raises(OpeningShapeError, match="episode ep: conflicting opening shapes: circular"):
+        episode_opening_shape("ep", [OpeningShape.CIRCULAR, OpeningShape.IRREGULAR])
+    with pytest.raises(OpeningShapeError, match="episode ep: no stenosis"):
+        episode_opening_shape("ep", [None])
+    assert step_opening_shape(OpeningShape.CRESCENT, False) is OpeningShape.NOT_OBSERVABLE
+
+
+@pytest.mark.parametrize(
+    "dx, dy, word",
+    [
+        (0, 0, "centre"),
+        (-60, 0, "left side"),
+        (60, 0, "right side"),
+        (0, -40, "upper side"),
+        (0, 40, "lower side"),
+        (-60, -40, "upper-left"),
+        (60, 40, "lower-right"),
+        (48, 0, "centre"),
+    ],
+)
+def test_spatial_words(dx, dy, word):
+    assert spatial_word(dx, dy, 320, 256, 0.15) == word
+
+
+def test_samples_start_at_the_usable_view_and_add_off_stride_events():
+    t = episode_timeline("ep", timeline_events([5, 10, 20, 30, 40, 44, 50]))
+    frames = sample_frames(t, 56, 4)
+    assert frames[0] == (5, True) and frames[1] == (8, False), "no decision before the usable view"
+    assert [f for f, transition in frames if transition] == [5, 10, 30, 50]
+    assert all(f % 4 == 0 for f, transition in frames if not transition)
+
+
+def test_an_episode_end_to_end():
+    events = timeline_events(FRAMES, recoveries=((12, 17, RecoveryKind.POOR_VISIBILITY),))
+    boxes = [
+        Box(8, InstanceClass.LUMEN, 100, 60, 140, 100),
+        Box(8, InstanceClass.POLYP, 165, 140, 185, 160),
+        Box(8, InstanceClass.ULCER, 280, 200, 300, 220),
+        Box(24, InstanceClass.STENOSIS, 230, 20, 270, 60, needs_review=True),
+        Box(24, InstanceClass.LUMEN, 0, 0, 320, 256),
+    ]
+    decisions, episode = label_episode(inputs(60, events, boxes), LabelParams())
+    by_frame = {(d.frame_index, d.is_transition): d for d in decisions}
+    d8 = by_frame[(8, False)]
+    assert (d8.target_source.value, d8.motion_action, d8.target_cx) == ("lumen", MotionAction.UP, 120.0), "dx = -40"
+    assert d8.lesion_present_polyp and d8.write_polyp and not d8.lesion_present_stenosis
+    assert d8.safety_constraint is SafetyConstraint.AVOID_POLYP_CONTACT
+    assert "a polyp at the centre; an ulcer at the lower-right" in d8.reasoning
+    assert "the lumen at the upper side, offset (-40, -48) px" in d8.reasoning
+    d12 = by_frame[(12, False)]
+    assert d12.motion_action is MotionAction.BACKWARD
+    assert d12.safety_constraint is SafetyConstraint.WITHDRAW_POOR_VISIBILITY
+    assert d12.target_source.value == "teleop" and d12.target_cx is None
+    d24 = by_frame[(24, False)]
+    assert d24.target_source.value == "stenosis" and d24.motion_action is MotionAction.UP_RIGHT
+    assert d24.needs_review and d24.geometry_available and d24.opening_shape is OpeningShape.CRESCENT
+    assert d24.reconstruction_state_prev is ReconstructionState.ON
+    assert by_frame[(20, False)].reconstruction_action is ReconstructionAction.ACTIVATE_3D
+    assert by_frame[(44, False)].reconstruction_action is ReconstructionAction.DEACTIVATE_3D
+    assert by_frame[(52, False)].motion_action is MotionAction.STOP
+    assert by_frame[(52, False)].navigation_state is N.COMPLETED
+    assert not by_frame[(40, False)].geometry_available
+    assert (episode.report_polyp_present, episode.report_ulcer_present, episode.report_stenosis_present) == (
+        True,
+        True,
+        True,
+    )
+    assert episode.first_decision_frame == 3 and episode.n_steps == sum(not d.is_transition for d in decisions)
+    assert recovery_at(episode_timeline("ep", events), 17) is RecoveryKind.POOR_VISIBILITY
