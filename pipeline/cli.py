@@ -208,4 +208,4 @@ def labels(
         episodes, decisions = label(hulls, review, ingest_dir, out, load_params(params))
     except (TimelineError, OpeningShapeError) as exc:
         _fail(str(exc))
-    typer.echo(f"labels: {episodes} episodes, {decisions} decisions -> {out}")
+    typer.echo(f"labels: {episodes} episodes, {decisions} decision steps -> {out}")

@@ -23,7 +23,7 @@ import shapely
 from pipeline.config import Params
 from pipeline.executor import map_episodes
 from schemas.records import Hull, InstanceAnnotation
-from schemas.tables import read_records, write_table
+from schemas.tables import read_records, write_table_by_group
 from schemas.vocab import ReviewStatus
 
 
@@ -124,14 +124,14 @@ def hulls(instances_table: Path, out: Path, params: Params) -> HullsSummary:
     recordings = sorted(pc.unique(ids).to_pylist())
     summary = HullsSummary(recordings=len(recordings))
     results = map_episodes(functools.partial(recording_hulls, instances_table), recordings, params.executor, "hulls")
-    write_table(_collect(results, summary), Hull, out)
+    write_table_by_group(_collect(results, summary), Hull, out)
     return summary
 
 
-def _collect(results: Iterable[RecordingHulls], summary: HullsSummary) -> Iterator[Hull]:
-    """Stream every recording's hulls, tallying them into ``summary``."""
+def _collect(results: Iterable[RecordingHulls], summary: HullsSummary) -> Iterator[list[Hull]]:
+    """Each recording's hulls in turn (one recording in memory), tallied into ``summary``."""
     for result in results:
         summary.per_class.update(h.instance_class.value for h in result.hulls)
         summary.deleted += result.deleted
         summary.degenerate += result.degenerate
-        yield from result.hulls
+        yield result.hulls

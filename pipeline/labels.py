@@ -26,7 +26,7 @@ from pipeline.rules.reconstruction import executed_state, reconstruction_action
 from pipeline.rules.safety import safety_constraint
 from pipeline.rules.timeline import ORDER, Timeline, episode_timeline, navigation_state, recovery_at
 from schemas.records import Decision, Episode, Event, FrameRecord, Hull, InstanceAnnotation, RecordingMetadata
-from schemas.tables import read_records, write_table
+from schemas.tables import read_records, write_table, write_table_by_group
 from schemas.vocab import InstanceClass, LesionClass, ReconstructionState, TargetSource
 
 ORIGINAL = "original"
@@ -204,15 +204,22 @@ def _label_job(job: _Job) -> tuple[list[Decision], Episode]:
     return label_episode(inputs, job.params)
 
 
-def _decisions(batches: Iterator[tuple[list[Decision], Episode]], episodes: list[Episode]) -> Iterator[Decision]:
+def _decisions(batches: Iterator[tuple[list[Decision], Episode]], episodes: list[Episode]) -> Iterator[list[Decision]]:
     for decisions, episode in batches:
         episodes.append(episode)
-        yield from decisions
+        yield decisions
 
 
 def label(hulls: Path, review_dir: Path, ingest_dir: Path, out_dir: Path, params: Params) -> tuple[int, int]:
-    """Decisions and episodes tables for every recording; returns (episodes, decisions)."""
-    recordings = read_records(ingest_dir / "recordings.parquet", RecordingMetadata)
+    """Decisions and episodes tables for every recording; returns (episodes, decisions).
+
+    Episodes are labelled in parallel and written one at a time, in recording order, so
+    memory holds a few episodes, not the dataset.
+    """
+    recordings = sorted(  # in episode order: the decisions table is written episode by episode
+        read_records(ingest_dir / "recordings.parquet", RecordingMetadata), key=lambda m: episode_id(m.recording_id)
+    )
+
     jobs = [
         _Job(
             m,
@@ -225,8 +232,8 @@ def label(hulls: Path, review_dir: Path, ingest_dir: Path, out_dir: Path, params
         for m in recordings
     ]
     episodes: list[Episode] = []
-    decisions = list(_decisions(map_episodes(_label_job, jobs, params.executor, desc="labels"), episodes))
     out_dir.mkdir(parents=True, exist_ok=True)
-    write_table(decisions, Decision, out_dir / "decisions.parquet")
+    batches = _decisions(map_episodes(_label_job, jobs, params.executor, desc="labels"), episodes)
+    write_table_by_group(batches, Decision, out_dir / "decisions.parquet")
     write_table(episodes, Episode, out_dir / "episodes.parquet")
-    return len(episodes), len(decisions)
+    return len(episodes), sum(e.n_steps for e in episodes)

@@ -50,6 +50,35 @@ def write_table(rows: Iterable[R] | Iterable[Mapping[str, Any]], model: type[R],
     return path
 
 
+def write_table_by_group(groups: Iterable[Iterable[R]], model: type[R], path: str | Path) -> Path:
+    """Write a table one group at a time (e.g. one episode per group), never holding it whole.
+
+    Each group is validated and sorted like ``write_table``; the groups must come in
+    increasing order of the first ``SORT_KEY`` column, with each value in one group only,
+    so the file is sorted as a whole. The file appears atomically when all groups are in.
+    """
+    path = Path(path)
+    schema = arrow_schema(model)
+    adapter = _list_adapter(model)
+    head = model.SORT_KEY[0]
+    previous = None
+    with atomic_path(path) as tmp, pq.ParquetWriter(tmp, schema, compression="zstd") as writer:
+        offset = 0
+        for group in groups:
+            rows = list(group)
+            if not rows:
+                continue
+            records = _validate(rows, model, path, offset)
+            offset += len(records)
+            table = _sorted(pa.Table.from_pylist(adapter.dump_python(records), schema=schema), model)
+            first, last = table.column(head)[0].as_py(), table.column(head)[-1].as_py()
+            if previous is not None and first <= previous:
+                raise ValueError(f"{path}: groups out of order: {head} {first!r} after {previous!r}")
+            previous = last
+            writer.write_table(table, row_group_size=_BATCH_ROWS)
+    return path
+
+
 def read_table(path: str | Path, model: type[Record], where: Mapping[str, Any] | None = None) -> pa.Table:
     """Read a Parquet table after checking its schema and every row against ``model``.
 
