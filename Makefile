@@ -29,6 +29,7 @@ test: $(STAMP)
 ## Throughput benchmarks (never asserted in tests).
 bench: $(STAMP)
 	$(BIN)/endocausal bench render
+	$(BIN)/endocausal bench labels
 
 clean-env:
 	rm -rf $(VENV)

@@ -209,3 +209,18 @@ def labels(
     except (TimelineError, OpeningShapeError) as exc:
         _fail(str(exc))
     typer.echo(f"labels: {episodes} episodes, {decisions} decision steps -> {out}")
+
+
+@bench_app.command("labels")
+def bench_labels_command(
+    out: Path = typer.Option(Path("build/bench-labels"), help="where the generated set and outputs go"),
+    episodes: int = typer.Option(400, min=1),
+    frames: int = typer.Option(2000, min=100),
+    params: Path = PARAMS,
+) -> None:
+    """Time hulls and labels on a generated full-scale annotation set (frames/s, peak memory)."""
+    from pipeline.bench_labels import bench_labels
+    from pipeline.config import load_params
+
+    for line in bench_labels(load_params(params), out, episodes, frames):
+        typer.echo(line)

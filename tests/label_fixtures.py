@@ -6,6 +6,7 @@ from dataclasses import dataclass
 
 from pipeline.labels import EpisodeInputs
 from pipeline.rules.motor_command import motor_command
+from pipeline.rules.timeline import ORDER
 from schemas.records import Event, FrameRecord, Hull, InstanceAnnotation, Intrinsics, RecordingMetadata, RecordingSource
 from schemas.vocab import EventType, InstanceClass, MotionAction, OpeningShape, Organ, RecoveryKind, Termination
 
@@ -58,15 +59,7 @@ def timeline_events(
     recoveries: tuple[tuple[int, int, RecoveryKind], ...] = (),
 ) -> list[Event]:
     """Events at the given frames, in SPEC order (six required, plus distal if asked: seven frames)."""
-    kinds = [
-        EventType.USABLE_VIEW,
-        EventType.STENOSIS_CONFIRMATION,
-        EventType.RECONSTRUCTION_START,
-        EventType.STENOSIS_ENTRY,
-        EventType.DISTAL_END_CONFIRMATION,
-        EventType.RECONSTRUCTION_STOP,
-        EventType.TERMINATION,
-    ]
+    kinds = list(ORDER)
     if not distal:
         kinds.remove(EventType.DISTAL_END_CONFIRMATION)
     out = [event(k, f, termination=outcome if k is EventType.TERMINATION else None) for k, f in zip(kinds, frames)]
