@@ -134,3 +134,11 @@ class ProposerBackend(StrEnum):
 
     SAM3 = "sam3"
     CLASSICAL = "classical"
+
+
+class Split(StrEnum):
+    """Dataset split of a recording and of everything derived from it (SPEC §3.14)."""
+
+    TRAIN = "train"
+    VAL = "val"
+    TEST = "test"
