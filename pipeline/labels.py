@@ -27,7 +27,7 @@ from pipeline.rules.safety import safety_constraint
 from pipeline.rules.timeline import ORDER, Timeline, episode_timeline, navigation_state, recovery_at
 from schemas.records import Decision, Episode, Event, FrameRecord, Hull, InstanceAnnotation, RecordingMetadata
 from schemas.tables import read_records, write_table, write_table_by_group
-from schemas.vocab import InstanceClass, LesionClass, ReconstructionState, TargetSource
+from schemas.vocab import InstanceClass, LesionClass, ReconstructionState, ReviewStatus, TargetSource
 
 ORIGINAL = "original"
 
@@ -180,28 +180,30 @@ def label_episode(
 class _Job:
     metadata: RecordingMetadata
     hulls: Path
-    events: Path
-    instances: Path
-    frames: Path
+    review_dir: Path
+    ingest_dir: Path
     params: LabelParams
 
 
-def _label_job(job: _Job) -> tuple[list[Decision], Episode]:
-    """Read one episode's inputs (only its rows) and label it."""
-    where = {"recording_id": job.metadata.recording_id}
+def read_episode_inputs(metadata: RecordingMetadata, hulls: Path, review_dir: Path, ingest_dir: Path) -> EpisodeInputs:
+    """One recording's label inputs, reading only its rows of each table."""
+    where = {"recording_id": metadata.recording_id}
     stenosis = [
         a
-        for a in read_records(job.instances, InstanceAnnotation, where)
-        if a.instance_class is InstanceClass.STENOSIS and a.review_status.value != "deleted"
+        for a in read_records(review_dir / "instances.parquet", InstanceAnnotation, where)
+        if a.instance_class is InstanceClass.STENOSIS and a.review_status is not ReviewStatus.DELETED
     ]
-    inputs = EpisodeInputs(
-        job.metadata,
-        read_records(job.events, Event, where),
-        read_records(job.hulls, Hull, where),
-        read_records(job.frames, FrameRecord, where),
+    return EpisodeInputs(
+        metadata,
+        read_records(review_dir / "events.parquet", Event, where),
+        read_records(hulls, Hull, where),
+        read_records(ingest_dir / "frames.parquet", FrameRecord, where),
         stenosis,
     )
-    return label_episode(inputs, job.params)
+
+
+def _label_job(job: _Job) -> tuple[list[Decision], Episode]:
+    return label_episode(read_episode_inputs(job.metadata, job.hulls, job.review_dir, job.ingest_dir), job.params)
 
 
 def _decisions(batches: Iterator[tuple[list[Decision], Episode]], episodes: list[Episode]) -> Iterator[list[Decision]]:
@@ -220,17 +222,7 @@ def label(hulls: Path, review_dir: Path, ingest_dir: Path, out_dir: Path, params
         read_records(ingest_dir / "recordings.parquet", RecordingMetadata), key=lambda m: episode_id(m.recording_id)
     )
 
-    jobs = [
-        _Job(
-            m,
-            hulls,
-            review_dir / "events.parquet",
-            review_dir / "instances.parquet",
-            ingest_dir / "frames.parquet",
-            params.labels,
-        )
-        for m in recordings
-    ]
+    jobs = [_Job(m, hulls, review_dir, ingest_dir, params.labels) for m in recordings]
     episodes: list[Episode] = []
     out_dir.mkdir(parents=True, exist_ok=True)
     batches = _decisions(map_episodes(_label_job, jobs, params.executor, desc="labels"), episodes)

@@ -1,0 +1,162 @@
+"""Augmentation stage (SPEC §3.15): seeded, relabelled variants of every training recording.
+
+Each recording the split assigns to ``train`` gets ``augment.variants`` variants aug-1 ..
+aug-n, each drawn from a seed derived from (augment.seed, recording, variant index); no
+validation or test recording is touched. A variant's hulls and teleop commands are
+transformed (pipeline/augment.py) and the labels stage's ``label_episode`` re-derives every
+label from them, with geometry unavailable. The stage writes ``variants.parquet`` (each
+variant's drawn parameters: its pixels re-render exactly from them), ``decisions.parquet``
+(episode by episode, in episode order), ``episodes.parquet`` and, with
+``augment.write_frames``, ``frames/<episode_id>.npy``: the variant's frames at the stride
+decisions, uint8 (n, H, W, 3) in step order. Without it the training loader renders the
+same frames on the fly with ``AugmentTransform.image``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import itertools
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.atomic import atomic_path
+from pipeline.augment import AugmentTransform, augmented_inputs
+from pipeline.config import LabelParams, Params
+from pipeline.executor import map_episodes
+from pipeline.labels import episode_id, label_episode, read_episode_inputs
+from pipeline.raw_layout import VIDEO
+from pipeline.video import iter_video_frames
+from schemas.augment import AugmentVariant
+from schemas.records import Decision, Episode, RecordingMetadata
+from schemas.split import SplitAssignment
+from schemas.tables import read_records, write_table, write_table_by_group
+from schemas.vocab import Split
+
+
+class AugmentError(ValueError):
+    """The stage's inputs disagree (e.g. a training recording that was never ingested)."""
+
+
+def variant_id(index: int) -> str:
+    return f"aug-{index}"
+
+
+def variant_seed(seed: int, recording_id: str, index: int) -> int:
+    """A 63-bit seed for one variant from the stage seed, the recording and the variant index."""
+    digest = hashlib.sha256(f"{seed}/{recording_id}/{index}".encode()).digest()
+    return int.from_bytes(digest[:8], "big") >> 1
+
+
+def train_recordings(assignments: Path) -> list[str]:
+    """The recordings the split assigns to train, sorted."""
+    return sorted(a.recording_id for a in read_records(assignments, SplitAssignment) if a.split is Split.TRAIN)
+
+
+@dataclass(frozen=True)
+class _Job:
+    metadata: RecordingMetadata
+    transform: AugmentTransform
+    hulls: Path
+    review_dir: Path
+    ingest_dir: Path
+    video: Path | None  # set when the variant's frames are written
+    out_dir: Path
+    labels: LabelParams
+
+
+def _augment_job(job: _Job) -> tuple[AugmentVariant, list[Decision], Episode]:
+    """Label one variant and, if asked, render its frames."""
+    transform = job.transform
+    decisions, episode = label_episode(
+        augmented_inputs(read_episode_inputs(job.metadata, job.hulls, job.review_dir, job.ingest_dir), transform),
+        job.labels,
+        transform.variant,
+    )
+    frames_path = None
+    if job.video is not None:
+        frames_path = f"frames/{episode.episode_id}.npy"
+        steps = [d.frame_index for d in decisions if not d.is_transition]
+        write_frames(job.video, transform, steps, job.out_dir / frames_path)
+    return transform.record(job.metadata.recording_id, frames_path), decisions, episode
+
+
+def write_frames(video: Path, transform: AugmentTransform, frames: Sequence[int], path: Path) -> None:
+    """Render ``frames`` (increasing 0-based indices) of ``video`` into one .npy, uint8 (n, H, W, 3), streamed."""
+    slot = {frame: i for i, frame in enumerate(frames)}
+    with atomic_path(path) as tmp:
+        out = np.lib.format.open_memmap(
+            tmp, mode="w+", dtype=np.uint8, shape=(len(frames), transform.height, transform.width, 3)
+        )
+        written = 0
+        for index, rgb in enumerate(itertools.islice(iter_video_frames(video), frames[-1] + 1 if frames else 0)):
+            if index in slot:
+                out[slot[index]] = transform.image(rgb)
+                written += 1
+        if written < len(frames):
+            raise AugmentError(f"{video}: the video ends before frame {frames[written]}")
+        out.flush()
+        del out
+
+
+def _collect(
+    results: Iterator[tuple[AugmentVariant, list[Decision], Episode]],
+    variants: list[AugmentVariant],
+    episodes: list[Episode],
+) -> Iterator[list[Decision]]:
+    for variant, decisions, episode in results:
+        variants.append(variant)
+        episodes.append(episode)
+        yield decisions
+
+
+@dataclass(frozen=True)
+class AugmentSummary:
+    recordings: int
+    variants: int
+    steps: int
+    frames: bool
+
+    def __str__(self) -> str:
+        frames = ", frames written" if self.frames else ""
+        return f"augment: {self.recordings} training recordings, {self.variants} variants, {self.steps} steps{frames}"
+
+
+def augment(
+    assignments: Path, hulls: Path, review_dir: Path, ingest_dir: Path, raw: Path, out_dir: Path, params: Params
+) -> AugmentSummary:
+    """Draw, label and (optionally) render every training recording's variants into ``out_dir``."""
+    train = train_recordings(assignments)
+    recordings = {m.recording_id: m for m in read_records(ingest_dir / "recordings.parquet", RecordingMetadata)}
+    if missing := [r for r in train if r not in recordings]:
+        raise AugmentError(f"{assignments}: training recordings not ingested: {', '.join(missing)}")
+    p = params.augment
+    jobs = sorted(
+        (
+            _Job(
+                recordings[r],
+                AugmentTransform.draw(
+                    variant_id(i), variant_seed(p.seed, r, i), p, recordings[r].width, recordings[r].height
+                ),
+                hulls,
+                review_dir,
+                ingest_dir,
+                raw / r / VIDEO if p.write_frames else None,
+                out_dir,
+                params.labels,
+            )
+            for r in train
+            for i in range(1, p.variants + 1)
+        ),
+        key=lambda job: episode_id(job.metadata.recording_id, job.transform.variant),
+    )
+    variants: list[AugmentVariant] = []
+    episodes: list[Episode] = []
+    out_dir.mkdir(parents=True, exist_ok=True)
+    batches = _collect(map_episodes(_augment_job, jobs, params.executor, desc="augment"), variants, episodes)
+    write_table_by_group(batches, Decision, out_dir / "decisions.parquet")
+    write_table(variants, AugmentVariant, out_dir / "variants.parquet")
+    write_table(episodes, Episode, out_dir / "episodes.parquet")
+    return AugmentSummary(len(train), len(variants), sum(e.n_steps for e in episodes), p.write_frames)
