@@ -1,0 +1,137 @@
+"""``endocausal pointmaps``: point maps of the reconstruction-active frames (SPEC §3.16).
+
+For every original episode (augmented variants have no point maps, SPEC §3.15) the views
+are the frames from its first decision with reconstruction ON to its last one, inclusive,
+every ``pointmaps.frame_stride``-th; an episode with no ON decision has none. Each
+recording's video is decoded once, streaming; the estimator named by ``pointmaps.backend``
+gives the maps (:func:`pipeline.pointmaps.view_point_maps`). Output, replacing ``out_dir`` in
+one rename::
+
+    OUT/<episode_id>.npy   float16 (n, 4, 112, 112): the episode's views in frame order
+    OUT/index.parquet      PointMapIndex: one row per view, with the estimator's provenance
+
+One file per episode keeps DVC fast (few, large files).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow.compute as pc
+
+from pipeline.atomic import atomic_path
+from pipeline.config import Params, PointMapParams, params_hash
+from pipeline.executor import map_episodes
+from pipeline.pointmaps import MAP_SIZE, DepthEstimator, PointMap, load_estimator, view_point_maps
+from pipeline.raw_layout import VIDEO
+from pipeline.video import iter_video_frames
+from schemas.pointmaps import PointMapIndex
+from schemas.records import Decision, Intrinsics, RecordingMetadata
+from schemas.tables import read_records, read_table, write_table
+from schemas.vocab import ReconstructionState
+
+ORIGINAL = "original"
+INDEX = "index.parquet"
+
+
+@dataclass(frozen=True)
+class EpisodeViews:
+    """The frames of one episode that get point maps."""
+
+    episode_id: str
+    recording_id: str
+    frames: tuple[int, ...]
+
+
+def active_views(decisions: Path, stride: int) -> list[EpisodeViews]:
+    """Every original episode with its reconstruction-active frames, sorted by episode."""
+    table = read_table(decisions, Decision, where={"variant": ORIGINAL})
+    episodes = dict(zip(table.column("episode_id").to_pylist(), table.column("recording_id").to_pylist()))
+    on = table.filter(pc.equal(table.column("reconstruction_state"), ReconstructionState.ON.value))
+    spans = on.group_by("episode_id").aggregate([("frame_index", "min"), ("frame_index", "max")])
+    first = dict(zip(spans.column("episode_id").to_pylist(), spans.column("frame_index_min").to_pylist()))
+    last = dict(zip(spans.column("episode_id").to_pylist(), spans.column("frame_index_max").to_pylist()))
+    return [
+        EpisodeViews(e, episodes[e], tuple(range(first[e], last[e] + 1, stride)) if e in first else ())
+        for e in sorted(episodes)
+    ]
+
+
+def pointmaps(decisions_table: Path, ingest_dir: Path, raw_root: Path, out_dir: Path, params: Params) -> int:
+    """Write every original episode's point maps and the index; returns the number of views."""
+    recordings = {m.recording_id: m for m in read_records(Path(ingest_dir) / "recordings.parquet", RecordingMetadata)}
+    episodes = active_views(Path(decisions_table), params.pointmaps.frame_stride)
+    missing = sorted({e.recording_id for e in episodes} - set(recordings))
+    if missing:
+        raise ValueError(f"{decisions_table}: recordings not in {ingest_dir}: {', '.join(missing)}")
+    with atomic_path(out_dir) as tmp:
+        tmp.mkdir(parents=True)
+        jobs = [(e, recordings[e.recording_id], Path(raw_root) / e.recording_id / VIDEO) for e in episodes]
+        run = functools.partial(_episode_job, params=params.pointmaps, out_dir=tmp)
+        rows = [row for done in map_episodes(run, jobs, params.executor, desc="pointmaps") for row in done]
+        write_table(rows, PointMapIndex, tmp / INDEX)
+    return len(rows)
+
+
+def _episode_job(
+    job: tuple[EpisodeViews, RecordingMetadata, Path], params: PointMapParams, out_dir: Path
+) -> list[PointMapIndex]:
+    """Estimate one episode's views and write its file; returns its index rows."""
+    episode, metadata, video = job
+    estimator = load_estimator(params)
+    provenance = {
+        "estimator": estimator.name,
+        "model_id": estimator.model_id,
+        "checkpoint_sha256": estimator.checkpoint_sha256,
+        "params_hash": params_hash(params),
+    }
+    maps = np.zeros((len(episode.frames), 4, MAP_SIZE, MAP_SIZE), np.float16)
+    rows = []
+    views = episode_point_maps(estimator, video, episode.frames, metadata.intrinsics)
+    for i, (frame, result) in enumerate(zip(episode.frames, views, strict=True)):
+        maps[i] = result.values
+        rows.append(
+            PointMapIndex(
+                episode_id=episode.episode_id,
+                recording_id=episode.recording_id,
+                frame_index=frame,
+                file=f"{episode.episode_id}.npy",
+                index_in_file=i,
+                scale=result.scale,
+                valid_fraction=result.valid_fraction,
+                **provenance,
+            )
+        )
+    with atomic_path(out_dir / f"{episode.episode_id}.npy") as tmp, open(tmp, "wb") as handle:
+        np.save(handle, maps)
+    return rows
+
+
+def episode_point_maps(
+    estimator: DepthEstimator, video: Path, frames: Sequence[int], intrinsics: Intrinsics
+) -> Iterator[PointMap]:
+    """The point map of each of ``frames`` (increasing), decoding the video once.
+
+    Frames go to the estimator in batches of ``estimator.batch_frames``; decoding stops
+    after the last frame asked for.
+    """
+    wanted = iter(frames)
+    target = next(wanted, None)
+    batch: list[np.ndarray] = []
+    if target is None:
+        return
+    for index, frame in enumerate(iter_video_frames(video)):
+        if index != target:
+            continue
+        batch.append(frame)
+        target = next(wanted, None)
+        if len(batch) == estimator.batch_frames or target is None:
+            yield from view_point_maps(estimator, batch, intrinsics)
+            batch = []
+        if target is None:
+            return
+    raise ValueError(f"{video}: the video ends before frame {target}")
