@@ -7,7 +7,8 @@ stages:
     cmd: endocausal sample --params params.yaml --out data/raw --annotations data/annotations/cvat --groundtruth data/groundtruth
     deps:
       - pipeline/phantom
-      - pipeline/rules
+      - pipeline/rules/motor_command.py
+      - pipeline/rules/action.py
       - annotator/cvat.py
       - schemas/records.py
       - schemas/vocab.py
@@ -100,3 +101,50 @@ stages:
     outs:
       - data/labels/decisions.parquet
       - data/labels/episodes.parquet
+
+  split:
+    desc: Train / val / test by original recording, stratified by organ; fails on leakage (SPEC 3.14)
+    cmd: endocausal split --params params.yaml --recordings data/ingest/recordings.parquet --decisions data/labels/decisions.parquet --out data/split
+    deps:
+      - data/ingest
+      - data/labels/decisions.parquet
+      - pipeline/split.py
+      - schemas/split.py
+    params:
+      - split
+    outs:
+      - data/split
+
+  augment:
+    desc: Seeded augmented variants of every training recording, relabelled by the labels rules (SPEC 3.15)
+    cmd: endocausal augment --params params.yaml --assignments data/split/assignments.parquet --hulls data/labels/hulls.parquet --review data/review --ingest data/ingest --raw data/raw --out data/augment
+    deps:
+      - data/split
+      - data/labels/hulls.parquet
+      - data/review
+      - data/ingest
+      - data/raw
+      - pipeline/augment.py
+      - pipeline/augment_stage.py
+      - pipeline/labels.py
+      - pipeline/rules
+      - schemas/augment.py
+    params:
+      - augment
+      - labels
+    outs:
+      - data/augment
+
+  pointmaps:
+    desc: "[X, Y, Z, M] point maps (112 x 112, float16) of the reconstruction-active frames of every original episode (SPEC 3.16)"
+    cmd: endocausal pointmaps --params params.yaml --decisions data/labels/decisions.parquet --ingest data/ingest --raw data/raw --out data/pointmaps
+    deps:
+      - data/labels/decisions.parquet
+      - data/ingest
+      - data/raw
+      - pipeline/pointmaps
+      - schemas/pointmaps.py
+    params:
+      - pointmaps
+    outs:
+      - data/pointmaps

@@ -129,3 +129,42 @@ labels:
   write_margin: 0.25      # memory write when the visible area beats the best so far by 25 %
   polyp_margin_px: 24     # a polyp hull this near the centre-to-target path: avoid_polyp_contact
   centre_fraction: 0.15   # spatial words: the centre band spans +-15 % of width / height
+
+split:                    # by original recording, stratified by organ (SPEC §3.14)
+  seed: 20261212          # shuffles each organ's recordings; the same seed gives the same split
+  train: 0.8              # fractions, summing to 1: 320 / 40 / 40 of 400 recordings
+  val: 0.1
+  test: 0.1
+
+augment:                  # training split only (SPEC §3.15); each variant's drawn parameters are stored
+  variants: 7             # per training recording: aug-1 .. aug-7
+  seed: 20261212          # with the recording and variant index, seeds each variant's draw
+  rotation_max_deg: 45    # rotation about the image centre, uniform in +-45 degrees
+  hflip_probability: 0.5
+  vflip_probability: 0.5
+  brightness: [0.75, 1.25]   # factor ranges, drawn uniformly
+  contrast: [0.75, 1.25]
+  saturation: [0.75, 1.25]
+  colour_gain: 0.08       # per-channel RGB gains in 1 +- 0.08
+  blur_sigma_max: 1.5     # Gaussian blur sigma in [0, 1.5] px
+  write_frames: false     # true: also write each variant's stride frames; false: the loader renders them
+
+pointmaps:                # per-view [X, Y, Z, M] at 112 x 112 (SPEC §3.16), reconstruction-active frames
+  backend: photometric    # photometric (embedded: inverse-square falloff of the tip's light) | da3
+  frame_stride: 2         # every 2nd frame while reconstruction is ON (the paper's view stride)
+  photometric:            # pipeline/pointmaps/photometric.py; levels are fractions of 8-bit full scale
+    gamma: 2.2            # linear = encoded ** 2.2
+    vignetting: 0.45      # corner brightness 1 - 0.45 (the phantom camera's, phantom.vignetting); 0: none
+    blur_sigma_px: 1.0    # Gaussian blur of the linear luminance
+    dark_level: 0.06      # brightest channel below this: too dark for depth (far lumen, outside the field of view)
+    saturation_level: 0.98   # any channel at or above: clipped
+    specular_ratio: 1.5   # highlight: linear luminance 1.5 x its local median
+    specular_window_px: 15
+    mask_dilate_px: 2     # highlights and clipped pixels grow by 2 px
+  da3:                    # pipeline/pointmaps/da3.py: Depth Anything 3 in .venv-da3 (make da3-env)
+    checkpoint: models/da3-base   # directory for from_pretrained; its sha256 goes into provenance
+    model_id: depth-anything/DA3-BASE
+    process_res: 504      # longest side of the frames DA3 sees (then multiples of 14)
+    conf_percentile: 40   # per view, points under the 40th percentile of DA3's confidence are invalid
+    batch_frames: 16      # consecutive views reconstructed together as one scene
+    device: auto

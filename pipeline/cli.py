@@ -224,3 +224,96 @@ def bench_labels_command(
 
     for line in bench_labels(load_params(params), out, episodes, frames):
         typer.echo(line)
+
+
+@app.command("split")
+def split_command(
+    recordings: Path = typer.Option(Path("data/ingest/recordings.parquet"), help="ingested recordings table"),
+    decisions: Path = typer.Option(Path("data/labels/decisions.parquet"), help="decisions table"),
+    out: Path = typer.Option(Path("data/split"), help="folder of assignments.parquet and decisions.parquet"),
+    params: Path = PARAMS,
+) -> None:
+    """Assign each recording to train, val or test (stratified by organ) and check for leakage."""
+    from pipeline.config import load_params
+    from pipeline.split import SplitError, split
+
+    try:
+        summary = split(recordings, decisions, out, load_params(params))
+    except SplitError as exc:
+        _fail(str(exc))
+    typer.echo(str(summary))
+
+
+@app.command("augment")
+def augment_command(
+    assignments: Path = typer.Option(Path("data/split/assignments.parquet"), help="split assignments table"),
+    hulls: Path = typer.Option(Path("data/labels/hulls.parquet"), help="convex hulls of the reviewed instances"),
+    review: Path = typer.Option(Path("data/review"), help="review-import outputs (events, instances)"),
+    ingest_dir: Path = typer.Option(Path("data/ingest"), "--ingest", help="ingest outputs"),
+    raw: Path = typer.Option(Path("data/raw"), help="raw recordings (frames, when augment.write_frames)"),
+    out: Path = typer.Option(Path("data/augment"), help="folder of variants, decisions and episodes tables"),
+    params: Path = PARAMS,
+) -> None:
+    """Seeded, relabelled augmented variants of every training recording (SPEC 3.15)."""
+    from pipeline.augment_stage import AugmentError, augment
+    from pipeline.config import load_params
+    from pipeline.rules.opening_shape import OpeningShapeError
+    from pipeline.rules.timeline import TimelineError
+
+    try:
+        summary = augment(assignments, hulls, review, ingest_dir, raw, out, load_params(params))
+    except (AugmentError, TimelineError, OpeningShapeError) as exc:
+        _fail(str(exc))
+    typer.echo(f"{summary} -> {out}")
+
+
+pointmaps_app = typer.Typer(help="Point maps of the reconstruction-active frames (SPEC 3.16), and their depth error.")
+app.add_typer(pointmaps_app, name="pointmaps")
+
+
+@pointmaps_app.callback(invoke_without_command=True)
+def pointmaps_command(
+    ctx: typer.Context,
+    decisions: Path = typer.Option(Path("data/labels/decisions.parquet"), help="decisions table"),
+    ingest_dir: Path = typer.Option(Path("data/ingest"), "--ingest", help="ingest outputs"),
+    raw: Path = typer.Option(Path("data/raw"), help="raw recordings"),
+    out: Path = typer.Option(Path("data/pointmaps"), help="one .npy per episode and index.parquet (replaced)"),
+    params: Path = PARAMS,
+) -> None:
+    """Write the [X, Y, Z, M] maps of every original episode's reconstruction-active frames."""
+    if ctx.invoked_subcommand is not None:
+        return
+    from pipeline.config import load_params
+    from pipeline.pointmaps import EstimatorUnavailable
+    from pipeline.pointmaps.stage import pointmaps
+
+    p = load_params(params)
+    try:
+        views = pointmaps(decisions, ingest_dir, raw, out, p)
+    except EstimatorUnavailable as exc:
+        _fail(str(exc))
+    typer.echo(f"pointmaps ({p.pointmaps.backend}): {views} views -> {out}")
+
+
+@pointmaps_app.command("error")
+def pointmaps_error_command(
+    groundtruth: Path = typer.Option(Path("data/groundtruth"), help="simulator ground truth"),
+    raw: Path = typer.Option(Path("data/raw"), help="raw recordings (the simulated videos and intrinsics)"),
+    realdata: Path = typer.Option(Path("../shared/realdata"), help="real frames with depth (DEPTH_MANIFEST.csv)"),
+    frames: int = typer.Option(8, min=1, help="simulator frames per recording, evenly spaced"),
+    real: bool = typer.Option(True, "--real/--no-real", help="also score the real frames"),
+    params: Path = PARAMS,
+) -> None:
+    """Print each backend's scale-invariant depth error against simulator and real ground truth."""
+    from pipeline.config import load_params
+    from pipeline.pointmaps.depth_error import backend_errors, format_errors, real_sequences, simulator_sequences
+
+    if real and not (realdata / "DEPTH_MANIFEST.csv").is_file():
+        _fail(f"{realdata}: no DEPTH_MANIFEST.csv (pass --realdata, or --no-real)")
+
+    def sequences():
+        yield from simulator_sequences(groundtruth, raw, frames)
+        if real:
+            yield from real_sequences(realdata)
+
+    typer.echo(format_errors(backend_errors(load_params(params).pointmaps, sequences)))

@@ -173,6 +173,89 @@ class ReviewParams(_Section):
     label_map: dict[str, str] = Field(default_factory=dict, description="tool label -> our class or event")
 
 
+class SplitParams(_Section):
+    """Split assignment by recording (SPEC §3.14); the three fractions sum to 1."""
+
+    seed: int = Field(20261212, ge=0, description="seeds the shuffle of each organ's recordings")
+    train: float = Field(0.8, gt=0, le=1)
+    val: float = Field(0.1, ge=0, le=1)
+    test: float = Field(0.1, ge=0, le=1)
+
+    def model_post_init(self, context: object, /) -> None:
+        total = self.train + self.val + self.test
+        if abs(total - 1) > 1e-9:
+            raise ValueError(f"split fractions train + val + test must sum to 1, got {total:g}")
+
+
+class AugmentParams(_Section):
+    """Training-split augmentation (SPEC §3.15): what each variant's parameters are drawn from.
+
+    Factor ranges are (low, high), drawn uniformly; 1 leaves the image unchanged.
+    """
+
+    variants: int = Field(7, ge=0, description="variants per training recording")
+    seed: int = Field(20261212, ge=0, description="with the recording and variant index, seeds each variant")
+    rotation_max_deg: float = Field(45.0, ge=0, le=45, description="rotation drawn uniformly in +-this")
+    hflip_probability: float = Field(0.5, ge=0, le=1)
+    vflip_probability: float = Field(0.5, ge=0, le=1)
+    brightness: tuple[float, float] = Field((0.75, 1.25), description="intensity factor range")
+    contrast: tuple[float, float] = Field((0.75, 1.25), description="factor range, about the mean grey")
+    saturation: tuple[float, float] = Field((0.75, 1.25), description="factor range, about each pixel's grey")
+    colour_gain: float = Field(0.08, ge=0, lt=1, description="per-channel RGB gains drawn in 1 +- this")
+    blur_sigma_max: float = Field(1.5, ge=0, description="Gaussian blur sigma drawn in [0, this] px")
+    write_frames: bool = Field(False, description="also write each variant's stride frames (else render on the fly)")
+
+    def model_post_init(self, context: object, /) -> None:
+        for name in ("brightness", "contrast", "saturation"):
+            low, high = getattr(self, name)
+            if not 0 < low <= high:
+                raise ValueError(f"{name} range must satisfy 0 < low <= high, got ({low:g}, {high:g})")
+
+
+class PhotometricParams(_Section):
+    """The embedded photometric depth estimator (pipeline/pointmaps/photometric.py).
+
+    Levels are fractions of full scale of the 8-bit, gamma-encoded frame.
+    """
+
+    gamma: float = Field(2.2, gt=0, description="the camera's encoding gamma: linear = encoded ** gamma")
+    vignetting: float = Field(
+        0.45, ge=0, lt=1, description="brightness lost at the image corner (the phantom camera's); 0: none"
+    )
+    blur_sigma_px: float = Field(1.0, ge=0, description="Gaussian blur of the linear luminance (noise, texture)")
+    dark_level: float = Field(0.06, gt=0, lt=1, description="a pixel whose brightest channel is darker: no depth")
+    saturation_level: float = Field(0.98, gt=0, le=1, description="a channel at or above this is clipped")
+    specular_ratio: float = Field(1.5, gt=1, description="highlight: linear luminance this many times its local median")
+    specular_window_px: int = Field(15, ge=3, description="odd side of the local-median window")
+    mask_dilate_px: int = Field(2, ge=0, description="highlights and clipped pixels grow by this radius")
+
+    def model_post_init(self, context: object, /) -> None:
+        if self.specular_window_px % 2 == 0:
+            raise ValueError(f"specular_window_px must be odd, got {self.specular_window_px}")
+
+
+class Da3Params(_Section):
+    """Depth Anything 3, run in its own environment (pipeline/pointmaps/da3.py, ``make da3-env``)."""
+
+    checkpoint: str = Field("models/da3-base", description="local checkpoint directory (from_pretrained)")
+    model_id: str = Field("depth-anything/DA3-BASE", description="what the checkpoint is, for provenance")
+    process_res: int = Field(504, ge=14, description="longest side DA3 resizes frames to (then to multiples of 14)")
+    conf_percentile: float = Field(
+        40.0, ge=0, lt=100, description="per view, points under this percentile of DA3's confidence are invalid"
+    )
+    batch_frames: int = Field(16, ge=1, description="consecutive views DA3 reconstructs together as one scene")
+    device: str = Field("auto", pattern="^(auto|cpu|cuda(:[0-9]+)?)$")
+
+
+class PointMapParams(_Section):
+    """Per-view point maps (SPEC §3.16, pipeline/pointmaps)."""
+
+    backend: Literal["photometric", "da3"] = Field("photometric", description="photometric: embedded; da3: DA3")
+    frame_stride: int = Field(2, ge=1, description="every n-th frame of the reconstruction-active interval")
+    photometric: PhotometricParams = PhotometricParams()
+    da3: Da3Params = Da3Params()
+
+
 class Params(_Section):
     seed: int
     executor: ExecutorParams = ExecutorParams()
@@ -185,6 +268,9 @@ class Params(_Section):
     propose: ProposeParams = ProposeParams()
     review_export: ReviewExportParams = ReviewExportParams()
     review: ReviewParams = ReviewParams()
+    split: SplitParams = SplitParams()
+    augment: AugmentParams = AugmentParams()
+    pointmaps: PointMapParams = PointMapParams()
 
 
 class ParamsError(ValueError):

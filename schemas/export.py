@@ -7,7 +7,19 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.atomic import atomic_path
+from schemas.augment import AugmentVariant
+from schemas.pointmaps import PointMapIndex
 from schemas.records import RECORD_MODELS, Record
+from schemas.split import SplitAssignment, SplitDecision
+
+# Every record a stage writes: the core contracts plus the later stages' own tables.
+EXPORTED_MODELS: tuple[type[Record], ...] = (
+    *RECORD_MODELS,
+    SplitAssignment,
+    SplitDecision,
+    AugmentVariant,
+    PointMapIndex,
+)
 
 JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
 
@@ -29,7 +41,7 @@ def schema_file_name(model: type[Record]) -> str:
 def export_json_schemas(out_dir: str | Path) -> list[Path]:
     """Write ``<SchemaName>.schema.json`` per model and ``index.json``; returns the paths written."""
     out_dir = Path(out_dir)
-    models = sorted(RECORD_MODELS, key=lambda model: model.SCHEMA_NAME)
+    models = sorted(EXPORTED_MODELS, key=lambda model: model.SCHEMA_NAME)
     documents = {schema_file_name(model): json_schema(model) for model in models}
     documents["index.json"] = {
         "schemas": [

@@ -14,7 +14,8 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
-STAGES = ("sample", "ingest", "propose", "export_review", "review_import", "hulls", "labels")
+STAGES = tuple(yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"])
+UP_TO_HULLS = {"sample", "ingest", "propose", "export_review", "review_import", "hulls"}
 
 
 def _run(args: list[str], cwd: Path) -> str:
@@ -84,11 +85,13 @@ def test_dvc_repro_builds_everything_and_reruns_only_what_changed(project):
     xml = sorted(reviewed.glob("*.xml"))[0]
     xml.write_text(xml.read_text().replace('label="lumen"', 'label="tumour"', 1))
     _set_params(project, review={"lenient": True})
-    assert _ran(_run(["dvc", "repro"], project)) == {"review_import", "hulls", "labels"}
+    rerun = _ran(_run(["dvc", "repro"], project))
+    assert "review_import" in rerun and not rerun & (UP_TO_HULLS - {"review_import", "hulls"})
     assert "unknown label 'tumour'" in (project / "data/review/report.md").read_text()
 
     experiment = _run(["dvc", "exp", "run", "-S", "labels.tau_a=30"], project)
-    assert _ran(experiment) == {"labels"}, "a labelling parameter re-runs only labelling"
+    rerun = _ran(experiment)
+    assert "labels" in rerun and not rerun & UP_TO_HULLS, "a labelling parameter re-runs only labelling and after"
 
     _set_params(project, sample={"width": 112})
     assert _ran(_run(["dvc", "repro"], project)) == set(STAGES)

@@ -17,6 +17,7 @@ from typer.testing import CliRunner
 
 from pipeline.cli import app
 from schemas.arrow import arrow_schema
+from schemas.export import EXPORTED_MODELS
 from schemas.records import (
     RECORD_MODELS,
     Decision,
@@ -462,10 +463,10 @@ def test_schema_export_cli(tmp_path: Path) -> None:
     index = json.loads((tmp_path / "a" / "index.json").read_text())
     expected = [
         {"name": m.SCHEMA_NAME, "version": m.SCHEMA_VERSION, "file": f"{m.SCHEMA_NAME}.schema.json"}
-        for m in RECORD_MODELS
+        for m in EXPORTED_MODELS
     ]
     assert index["schemas"] == sorted(expected, key=lambda entry: entry["name"])
-    for model in RECORD_MODELS:
+    for model in EXPORTED_MODELS:
         schema = json.loads((tmp_path / "a" / f"{model.SCHEMA_NAME}.schema.json").read_text())
         assert schema["$schema"] == "https://json-schema.org/draft/2020-12/schema"
         assert (schema["schema_name"], schema["schema_version"]) == (model.SCHEMA_NAME, model.SCHEMA_VERSION)
@@ -474,6 +475,6 @@ def test_schema_export_cli(tmp_path: Path) -> None:
         assert set(schema["required"]) <= set(schema["properties"])
     assert "not observable" in (tmp_path / "a" / "Decision.schema.json").read_text()
     files = sorted(path.name for path in (tmp_path / "a").iterdir())
-    assert files == sorted(["index.json", *(f"{model.SCHEMA_NAME}.schema.json" for model in RECORD_MODELS)])
+    assert files == sorted(["index.json", *(f"{model.SCHEMA_NAME}.schema.json" for model in EXPORTED_MODELS)])
     for name in files:
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
