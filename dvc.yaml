@@ -29,7 +29,10 @@ stages:
     deps:
       - data/raw
       - pipeline/ingest.py
-      - schemas
+      - schemas/records.py
+      - schemas/vocab.py
+      - schemas/tables.py
+      - schemas/arrow.py
     params:
       - ingest
     outs:
@@ -148,3 +151,38 @@ stages:
       - pointmaps
     outs:
       - data/pointmaps
+
+  assemble:
+    desc: The released dataset data/endocausal (tables, frames, point maps, info, stats, dataset card)
+    cmd: endocausal assemble --params params.yaml --ingest data/ingest --raw data/raw --review data/review --labels data/labels --split data/split --augment data/augment --pointmaps data/pointmaps --out data/endocausal
+    deps:
+      - data/ingest
+      - data/raw
+      - data/review
+      - data/labels
+      - data/split
+      - data/augment
+      - data/pointmaps
+      - pipeline/assemble.py
+      - schemas/dataset.py
+    params:
+      - params.yaml:
+    outs:
+      - data/endocausal/tables
+      - data/endocausal/frames
+      - data/endocausal/pointmaps
+      - data/endocausal/meta
+      - data/endocausal/README.md
+    plots:
+      - data/endocausal/plots/motion_action.csv:
+          x: split/motion_action
+          y: count
+          template: bar_horizontal
+      - data/endocausal/plots/navigation_state.csv:
+          x: split/navigation_state
+          y: count
+          template: bar_horizontal
+      - data/endocausal/plots/episode_length.csv:
+          x: episode_id
+          y: steps
+          template: bar_horizontal

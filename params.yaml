@@ -168,3 +168,7 @@ pointmaps:                # per-view [X, Y, Z, M] at 112 x 112 (SPEC §3.16), re
     conf_percentile: 40   # per view, points under the 40th percentile of DA3's confidence are invalid
     batch_frames: 16      # consecutive views reconstructed together as one scene
     device: auto
+
+assemble:                 # data/endocausal: tables, frames, point maps, meta, plots, dataset card
+  version: 0.1.0
+  instruction: Navigate the endoscope through the lumen, traverse the stenosis, reconstruct it and report lesions.

@@ -317,3 +317,47 @@ def pointmaps_error_command(
             yield from real_sequences(realdata)
 
     typer.echo(format_errors(backend_errors(load_params(params).pointmaps, sequences)))
+
+
+@app.command("assemble")
+def assemble_command(
+    ingest_dir: Path = typer.Option(Path("data/ingest"), "--ingest", help="ingest outputs"),
+    raw: Path = typer.Option(Path("data/raw"), help="raw recordings (the frames)"),
+    review: Path = typer.Option(Path("data/review"), help="review-import outputs (events, instances)"),
+    labels: Path = typer.Option(Path("data/labels"), help="labels outputs (hulls, episodes)"),
+    split_dir: Path = typer.Option(Path("data/split"), "--split", help="split outputs"),
+    augment_dir: Path = typer.Option(Path("data/augment"), "--augment", help="augment outputs"),
+    pointmaps_dir: Path = typer.Option(Path("data/pointmaps"), "--pointmaps", help="point maps and their index"),
+    out: Path = typer.Option(Path("data/endocausal"), help="the dataset folder (replaced)"),
+    params: Path = PARAMS,
+) -> None:
+    """Assemble the released dataset: tables, frames, point maps, meta, plots and dataset card."""
+    from pipeline.assemble import AssembleError, Inputs, assemble
+    from pipeline.config import load_params
+    from pipeline.split import SplitError
+
+    inputs = Inputs(ingest_dir, raw, review, labels, split_dir, augment_dir, pointmaps_dir)
+    try:
+        info = assemble(inputs, out, load_params(params))
+    except (AssembleError, SplitError) as exc:
+        _fail(str(exc))
+    counts = info["counts"]
+    typer.echo(
+        f"assemble {info['version']}: {counts['episodes']['original']} + {counts['episodes']['augmented']} episodes, "
+        f"{sum(counts['decisions'].values())} decisions, {counts['frames']} frames -> {out}"
+    )
+
+
+@bench_app.command("loader")
+def bench_loader_command(
+    root: Path = typer.Option(Path("data/endocausal"), help="the assembled dataset"),
+    split_name: str = typer.Option("train", "--split", help="train, val or test"),
+    batch_size: int = typer.Option(16, min=1),
+    batches: int = typer.Option(20, min=1, help="batches to time"),
+) -> None:
+    """Samples/s through a 2-worker DataLoader, and the measured bytes per episode scaled to full size."""
+    from schemas.vocab import Split
+    from training.dataset import bench_loader
+
+    for line in bench_loader(root, Split(split_name), batch_size, batches):
+        typer.echo(line)

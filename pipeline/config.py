@@ -256,6 +256,17 @@ class PointMapParams(_Section):
     da3: Da3Params = Da3Params()
 
 
+class AssembleParams(_Section):
+    """The assembled dataset (data/endocausal): its version and the task instruction every sample carries."""
+
+    version: str = Field("0.1.0", pattern=r"^\d+\.\d+\.\d+$", description="dataset version (semver)")
+    instruction: str = Field(
+        "Navigate the endoscope through the lumen, traverse the stenosis, reconstruct it and report lesions.",
+        min_length=1,
+        description="the fixed task instruction of every sample",
+    )
+
+
 class Params(_Section):
     seed: int
     executor: ExecutorParams = ExecutorParams()
@@ -271,6 +282,7 @@ class Params(_Section):
     split: SplitParams = SplitParams()
     augment: AugmentParams = AugmentParams()
     pointmaps: PointMapParams = PointMapParams()
+    assemble: AssembleParams = AssembleParams()
 
 
 class ParamsError(ValueError):

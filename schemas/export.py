@@ -8,6 +8,7 @@ from typing import Any
 
 from pipeline.atomic import atomic_path
 from schemas.augment import AugmentVariant
+from schemas.dataset import FrameLocation
 from schemas.pointmaps import PointMapIndex
 from schemas.records import RECORD_MODELS, Record
 from schemas.split import SplitAssignment, SplitDecision
@@ -19,6 +20,7 @@ EXPORTED_MODELS: tuple[type[Record], ...] = (
     SplitDecision,
     AugmentVariant,
     PointMapIndex,
+    FrameLocation,
 )
 
 JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"

@@ -77,11 +77,11 @@ def test_dvc_repro_builds_everything_and_reruns_only_what_changed(project):
     assert "didn't change, skipping" in again and not _ran(again)
 
     # The lab's way: the annotators' exports live in their own folder; a new export
-    # re-runs exactly the review import.
+    # re-runs exactly the review import (and the assembly, which records every param).
     reviewed = project / "data/reviewed/cvat"
     shutil.copytree(project / "data/annotations/cvat", reviewed)
     _set_params(project, review={"dir": "data/reviewed/cvat"})
-    assert _ran(_run(["dvc", "repro"], project)) == {"review_import"}
+    assert _ran(_run(["dvc", "repro"], project)) - {"assemble"} == {"review_import"}
     xml = sorted(reviewed.glob("*.xml"))[0]
     xml.write_text(xml.read_text().replace('label="lumen"', 'label="tumour"', 1))
     _set_params(project, review={"lenient": True})

@@ -1,0 +1,282 @@
+"""Assembly stage: the released dataset ``data/endocausal`` from the pipeline's outputs.
+
+Layout (replaced atomically as a whole):
+
+- ``tables/``: decisions (original with their split, augmented as train, one SplitDecision
+  schema), episodes, instances, events, hulls, augment_variants, pointmap_index and
+  frames_index (FrameLocation), each validated on the way through.
+- ``frames/<recording_id>.npy``: uint8 (n, H, W, 3), the frames any decision of the
+  recording (original or augmented) uses, in frame order, decoded from the video in a stream.
+- ``pointmaps/<episode_id>.npy``: the point-map files, hardlinked when possible, else copied.
+- ``meta/info.json``, ``meta/stats.json``, ``plots/*.csv`` and ``README.md``.
+"""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import json
+import os
+import shutil
+import subprocess
+from collections import Counter, defaultdict
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline.atomic import atomic_path
+from pipeline.config import Params, params_hash
+from pipeline.executor import map_episodes
+from pipeline.raw_layout import VIDEO
+from pipeline.rules.point_map_pack import MAP_SHAPE, VIEWS
+from pipeline.split import check_leakage
+from pipeline.video import iter_video_frames
+from schemas.arrow import arrow_schema
+from schemas.augment import AugmentVariant
+from schemas.dataset import FrameLocation
+from schemas.pointmaps import PointMapIndex
+from schemas.records import Decision, Episode, Event, Hull, InstanceAnnotation, RecordingMetadata
+from schemas.split import SplitAssignment, SplitDecision
+from schemas.tables import read_records, write_table
+from schemas.vocab import MotionAction, NavigationState, Split
+
+ORIGINAL = "original"
+
+
+class AssembleError(ValueError):
+    """The inputs disagree: an augmented recording outside train, or a video shorter than its decisions."""
+
+
+@dataclass(frozen=True)
+class Inputs:
+    """The stage outputs the dataset is assembled from."""
+
+    ingest: Path
+    raw: Path
+    review: Path
+    labels: Path
+    split: Path
+    augment: Path
+    pointmaps: Path
+
+
+@dataclass(frozen=True)
+class _FramesJob:
+    video: Path
+    frames: tuple[int, ...]
+    width: int
+    height: int
+    path: Path
+
+
+def write_recording_frames(job: _FramesJob) -> None:
+    """Decode ``job.frames`` (increasing) of one video into a uint8 (n, H, W, 3) .npy, streamed and atomic."""
+    with atomic_path(job.path) as tmp:
+        out = np.lib.format.open_memmap(
+            tmp, mode="w+", dtype=np.uint8, shape=(len(job.frames), job.height, job.width, 3)
+        )
+        wanted = iter(enumerate(job.frames))
+        row, frame = next(wanted, (len(job.frames), -1))
+        for index, rgb in enumerate(
+            itertools.islice(iter_video_frames(job.video), job.frames[-1] + 1 if job.frames else 0)
+        ):
+            if index == frame:
+                out[row] = rgb
+                row, frame = next(wanted, (len(job.frames), -1))
+        if row < len(job.frames):
+            raise AssembleError(f"{job.video}: the video ends before frame {frame}")
+        out.flush()
+        del out
+
+
+def code_version(cwd: Path) -> str:
+    """``git rev-parse HEAD`` of ``cwd``, ``+dirty`` when files outside data/ changed; "unknown" without git."""
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=cwd, capture_output=True, text=True, check=True)
+        status = subprocess.run(["git", "status", "--porcelain"], cwd=cwd, capture_output=True, text=True, check=True)
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    dirty = any(not line[3:].startswith(("data/", '"data/')) for line in status.stdout.splitlines())
+    return head.stdout.strip() + ("+dirty" if dirty else "")
+
+
+def _link_or_copy(source: Path, target: Path) -> None:
+    try:
+        os.link(source, target)
+    except OSError:
+        shutil.copyfile(source, target)
+
+
+def _all_decisions(inputs: Inputs, splits: Mapping[str, Split]) -> list[SplitDecision]:
+    original = read_records(inputs.split / "decisions.parquet", SplitDecision)
+    augmented = read_records(inputs.augment / "decisions.parquet", Decision)
+    if outside := sorted({d.recording_id for d in augmented if splits.get(d.recording_id) is not Split.TRAIN}):
+        raise AssembleError(f"augmented decisions of recordings not in train: {', '.join(outside)}")
+    rows = original + [SplitDecision(**d.model_dump(), split=Split.TRAIN) for d in augmented]
+    check_leakage(rows)
+    return rows
+
+
+def _write_csv(path: Path, header: Sequence[str], rows: Sequence[Sequence[Any]]) -> None:
+    with path.open("w", newline="") as handle:
+        writer = csv.writer(handle, lineterminator="\n")
+        writer.writerow(header)
+        writer.writerows(rows)
+
+
+def _write_json(path: Path, value: Mapping[str, Any]) -> None:
+    path.write_text(json.dumps(value, indent=2, sort_keys=True) + "\n")
+
+
+def _stats(decisions: Sequence[SplitDecision], episodes: Sequence[Episode]) -> dict[str, Any]:
+    actions = Counter((d.split.value, d.motion_action.value) for d in decisions)
+    states = Counter((d.split.value, d.navigation_state.value) for d in decisions)
+    frames = [e.frame_count for e in episodes]
+    steps = [e.n_steps for e in episodes]
+    return {
+        "motion_action": {s.value: {a.value: actions[s.value, a.value] for a in MotionAction} for s in Split},
+        "navigation_state": {s.value: {n.value: states[s.value, n.value] for n in NavigationState} for s in Split},
+        "episode_length": {
+            name: {"min": min(v, default=0), "max": max(v, default=0), "mean": round(float(np.mean(v)), 3) if v else 0}
+            for name, v in (("frames", frames), ("steps", steps))
+        },
+    }
+
+
+def _write_plots(plots: Path, stats: Mapping[str, Any], episodes: Sequence[Episode]) -> None:
+    plots.mkdir()
+    for name, vocab in (("motion_action", MotionAction), ("navigation_state", NavigationState)):
+        rows = [[f"{s.value}/{v.value}", stats[name][s.value][v.value]] for s in Split for v in vocab]
+        _write_csv(plots / f"{name}.csv", [f"split/{name}", "count"], rows)
+    lengths = [[e.episode_id, e.variant, e.frame_count, e.n_steps] for e in episodes]
+    _write_csv(plots / "episode_length.csv", ["episode_id", "variant", "frames", "steps"], lengths)
+
+
+def _card(info: Mapping[str, Any]) -> str:
+    counts = info["counts"]
+    rows = "\n".join(f"| {s} | {len(info['splits'][s])} | {counts['decisions'][s]} |" for s in (x.value for x in Split))
+    fields = "\n".join(f"- `{name}`: {kind}" for name, kind in info["features"]["decisions"].items())
+    return f"""# EndoCausal {info["version"]}
+
+Robotic-endoscopy decision dataset: per decision step, the endoscope frame, the navigation
+state, safety constraint, motion and reconstruction actions, lesion labels, a causal
+reasoning string and per-episode report targets; point maps [X, Y, Z, M] (112 x 112) of the
+reconstruction-active frames. Augmented variants (train only) are stored as their drawn
+transform parameters and rendered on load.
+
+| split | recordings | decisions |
+|---|---|---|
+{rows}
+
+Episodes: {counts["episodes"]["original"]} original, {counts["episodes"]["augmented"]} augmented;
+frames stored: {counts["frames"]}; point-map views: {counts["pointmap_views"]}.
+
+## Fields of `tables/decisions.parquet`
+
+{fields}
+
+Images: uint8 {info["features"]["image"]["shapes"]} in `frames/<recording_id>.npy`, located by
+`tables/frames_index.parquet`. Point maps: float16 (n, {", ".join(map(str, MAP_SHAPE))}) in
+`pointmaps/<episode_id>.npy`, located by `tables/pointmap_index.parquet`.
+
+## Provenance
+
+Code version `{info["code_version"]}`, parameters hash `{info["params_hash"]}` (params.yaml),
+built by the DVC stage `assemble` (dvc.yaml / dvc.lock). `tables/augment_variants.parquet`
+holds every augmentation parameter; `tables/pointmap_index.parquet` the estimator and model.
+
+## Loading
+
+```python
+from training.dataset import EndoCausalDataset
+
+train = EndoCausalDataset("data/endocausal", "train", history=4)
+sample = train[0]  # image, history, instruction, clip, targets
+```
+"""
+
+
+def assemble(inputs: Inputs, out_dir: Path, params: Params, project: Path = Path(".")) -> dict[str, Any]:
+    """Build the dataset into ``out_dir`` (replaced atomically) and return its info.json."""
+    recordings = read_records(inputs.ingest / "recordings.parquet", RecordingMetadata)
+    splits = {a.recording_id: a.split for a in read_records(inputs.split / "assignments.parquet", SplitAssignment)}
+    decisions = _all_decisions(inputs, splits)
+    episodes = read_records(inputs.labels / "episodes.parquet", Episode)
+    episodes += read_records(inputs.augment / "episodes.parquet", Episode)
+    views = read_records(inputs.pointmaps / "index.parquet", PointMapIndex)
+
+    used: dict[str, set[int]] = defaultdict(set)
+    for d in decisions:
+        used[d.recording_id].add(d.frame_index)
+    frames = {m.recording_id: tuple(sorted(used[m.recording_id])) for m in recordings}
+    locations = [
+        FrameLocation(recording_id=r, frame_index=f, file=f"frames/{r}.npy", row=i)
+        for r, indices in frames.items()
+        for i, f in enumerate(indices)
+    ]
+
+    with atomic_path(out_dir) as tmp:
+        for sub in ("tables", "frames", "pointmaps", "meta"):
+            (tmp / sub).mkdir(parents=True)
+        tables = tmp / "tables"
+        write_table(decisions, SplitDecision, tables / "decisions.parquet")
+        write_table(episodes, Episode, tables / "episodes.parquet")
+        for name, source, model in (
+            ("instances", inputs.review / "instances.parquet", InstanceAnnotation),
+            ("events", inputs.review / "events.parquet", Event),
+            ("hulls", inputs.labels / "hulls.parquet", Hull),
+            ("augment_variants", inputs.augment / "variants.parquet", AugmentVariant),
+        ):
+            write_table(read_records(source, model), model, tables / f"{name}.parquet")
+        write_table(views, PointMapIndex, tables / "pointmap_index.parquet")
+        write_table(locations, FrameLocation, tables / "frames_index.parquet")
+
+        jobs = [
+            _FramesJob(
+                inputs.raw / m.recording_id / VIDEO,
+                frames[m.recording_id],
+                m.width,
+                m.height,
+                tmp / "frames" / f"{m.recording_id}.npy",
+            )
+            for m in recordings
+        ]
+        for _ in map_episodes(write_recording_frames, jobs, params.executor, "assemble frames"):
+            pass
+        for source in sorted(inputs.pointmaps.glob("*.npy")):
+            _link_or_copy(source, tmp / "pointmaps" / source.name)
+
+        split_ids = {s.value: sorted(r for r, x in splits.items() if x is s) for s in Split}
+        info = {
+            "name": "EndoCausal",
+            "version": params.assemble.version,
+            "instruction": params.assemble.instruction,
+            "counts": {
+                "recordings": len(recordings),
+                "episodes": {
+                    "original": sum(e.variant == ORIGINAL for e in episodes),
+                    "augmented": sum(e.variant != ORIGINAL for e in episodes),
+                },
+                "decisions": {s.value: sum(d.split is s for d in decisions) for s in Split},
+                "frames": len(locations),
+                "pointmap_views": len(views),
+            },
+            "features": {
+                "decisions": {f.name: str(f.type) for f in arrow_schema(SplitDecision)},
+                "image": {"dtype": "uint8", "shapes": sorted({(m.height, m.width, 3) for m in recordings})},
+                "pointmap": {"dtype": "float16", "shape": list(MAP_SHAPE), "clip_shape": [4, VIEWS, *MAP_SHAPE[1:]]},
+            },
+            "splits": split_ids,
+            "params_hash": params_hash(params),
+            "code_version": code_version(project),
+        }
+        info = json.loads(json.dumps(info))
+        stats = _stats(decisions, episodes)
+        _write_json(tmp / "meta" / "info.json", info)
+        _write_json(tmp / "meta" / "stats.json", stats)
+        _write_plots(tmp / "plots", stats, sorted(episodes, key=lambda e: e.episode_id))
+        (tmp / "README.md").write_text(_card(info))
+    return info

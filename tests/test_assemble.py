@@ -1,0 +1,113 @@
+"""The assemble stage on a tiny simulated sample, built by `dvc repro` in a copy of the tree."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+import yaml
+
+from pipeline.video import iter_video_frames
+from schemas.dataset import FrameLocation
+from schemas.pointmaps import PointMapIndex
+from schemas.split import SplitDecision
+from schemas.tables import read_records
+
+ROOT = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory) -> Path:
+    """A copy of the project with 2 recordings at 96 x 80, reproduced through the assemble stage."""
+    dest = tmp_path_factory.mktemp("assemble")
+    listing = ["git", "ls-files", "--cached", "--others", "--exclude-standard", "-z"]
+    files = subprocess.run(listing, cwd=ROOT, capture_output=True, text=True, check=True).stdout.split("\0")
+    for name in filter(None, files):
+        if (ROOT / name).is_file() and not name.startswith("data/") and name != "dvc.lock":
+            (dest / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(ROOT / name, dest / name)
+    params = yaml.safe_load((dest / "params.yaml").read_text())
+    params["sample"].update(recordings=2, width=96, height=80)
+    (dest / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
+    env = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}"}
+    for args in (
+        ["git", "init", "-q"],
+        ["git", "add", "-A"],
+        ["git", "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "copy"],
+        ["dvc", "repro", "assemble"],
+    ):
+        done = subprocess.run(args, cwd=dest, env=env, capture_output=True, text=True)
+        assert done.returncode == 0, f"{args}:\n{done.stdout}\n{done.stderr}"
+    return dest
+
+
+def test_info_counts_match_the_tables(built):
+    root = built / "data/endocausal"
+    info = json.loads((root / "meta/info.json").read_text())
+    decisions = read_records(root / "tables/decisions.parquet", SplitDecision)
+    episodes = pq.read_table(root / "tables/episodes.parquet").column("variant").to_pylist()
+    counts = info["counts"]
+    assert counts["recordings"] == 2
+    assert counts["episodes"] == {"original": episodes.count("original"), "augmented": len(episodes) - 2}
+    assert counts["decisions"] == {s: sum(d.split == s for d in decisions) for s in ("train", "val", "test")}
+    assert counts["frames"] == pq.read_table(root / "tables/frames_index.parquet").num_rows
+    assert counts["pointmap_views"] == pq.read_table(root / "tables/pointmap_index.parquet").num_rows
+    assert info["version"] == "0.1.0" and len(info["params_hash"]) == 64
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=built, capture_output=True, text=True).stdout.strip()
+    assert info["code_version"].removesuffix("+dirty") == head
+    assert list(info) == sorted(info) and (root / "README.md").read_text().startswith("# EndoCausal 0.1.0")
+    for name in ("motion_action", "navigation_state", "episode_length"):
+        assert (root / f"plots/{name}.csv").read_text().count("\n") > 1
+
+
+def test_every_decision_frame_is_stored_exactly(built):
+    root = built / "data/endocausal"
+    where = {
+        (f.recording_id, f.frame_index): f for f in read_records(root / "tables/frames_index.parquet", FrameLocation)
+    }
+    decisions = read_records(root / "tables/decisions.parquet", SplitDecision)
+    assert {(d.recording_id, d.frame_index) for d in decisions} == set(where)
+    for recording in {d.recording_id for d in decisions}:
+        stored = np.load(root / f"frames/{recording}.npy", mmap_mode="r")
+        assert stored.dtype == np.uint8 and stored.shape[1:] == (80, 96, 3)
+        rows = {f: loc.row for (r, f), loc in where.items() if r == recording}
+        video = iter_video_frames(built / f"data/raw/{recording}/video.mp4")
+        for index, rgb in itertools.islice(enumerate(video), max(rows) + 1):
+            if index in rows:
+                assert np.array_equal(stored[rows[index]], rgb)
+
+
+def test_splits_do_not_leak_and_augmented_rows_are_train(built):
+    root = built / "data/endocausal"
+    decisions = read_records(root / "tables/decisions.parquet", SplitDecision)
+    placed: dict[str, set[str]] = {}
+    for d in decisions:
+        placed.setdefault(d.recording_id, set()).add(d.split)
+    assert all(len(s) == 1 for s in placed.values())
+    augmented = [d for d in decisions if d.variant != "original"]
+    assert augmented and {d.split for d in augmented} == {"train"}
+    splits = json.loads((root / "meta/info.json").read_text())["splits"]
+    assert sorted(sum(splits.values(), [])) == sorted(placed)
+
+
+def test_point_map_files_exist_with_their_shapes(built):
+    root = built / "data/endocausal"
+    index = read_records(root / "tables/pointmap_index.parquet", PointMapIndex)
+    assert index
+    for file in {v.file for v in index}:
+        maps = np.load(root / "pointmaps" / file, mmap_mode="r")
+        rows = [v.index_in_file for v in index if v.file == file]
+        assert (
+            maps.dtype == np.float16
+            and maps.shape == (len(rows), 4, 112, 112)
+            and sorted(rows) == list(range(len(rows)))
+        )

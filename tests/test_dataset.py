@@ -1,0 +1,82 @@
+"""The training loader over a tiny assembled dataset."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader
+
+from pipeline.augment import AugmentTransform
+from schemas.augment import AugmentVariant
+from schemas.tables import read_records
+from tests.test_assemble import built
+from training.dataset import EndoCausalDataset
+
+__all__ = ["built"]
+
+
+def test_sample_fields_shapes_and_dtypes(built):
+    dataset = EndoCausalDataset(built / "data/endocausal", "train", history=4)
+    sample = dataset[0]
+    assert sample["image"].dtype == torch.uint8 and sample["image"].shape == (3, 80, 96)
+    assert sample["history"].shape == (4, 3, 80, 96) and sample["history"].dtype == torch.uint8
+    assert sample["clip"].shape == (4, 16, 112, 112) and sample["clip"].dtype == torch.float32
+    assert isinstance(sample["instruction"], str) and sample["instruction"]
+    for name in ("navigation_state", "motion_action", "safety_constraint", "opening_shape", "reconstruction_action"):
+        assert isinstance(sample[name], int)
+    assert isinstance(sample["reasoning"], str) and isinstance(sample["write_polyp"], bool)
+    assert isinstance(sample["report_stenosis_present"], bool)
+
+
+def test_history_repeats_the_earliest_frame(built):
+    dataset = EndoCausalDataset(built / "data/endocausal", "train", history=4)
+    first = next(d for d in dataset.decisions if not d.is_transition)
+    assert dataset.history_frames(first) == [first.frame_index] * 4
+    steps = dataset.steps[first.episode_id]
+    second = next(d for d in dataset.decisions if d.episode_id == first.episode_id and d.frame_index == steps[1])
+    assert dataset.history_frames(second) == [steps[0]] * 4
+    later = next(d for d in dataset.decisions if d.episode_id == first.episode_id and d.frame_index == steps[6])
+    assert dataset.history_frames(later) == steps[2:6]
+
+
+def test_augmented_image_is_the_transformed_original(built):
+    root = built / "data/endocausal"
+    dataset = EndoCausalDataset(root, "train")
+    index = next(i for i, d in enumerate(dataset.decisions) if d.variant != "original")
+    decision = dataset.decisions[index]
+    variant = read_records(
+        root / "tables/augment_variants.parquet", AugmentVariant, {"episode_id": decision.episode_id}
+    )
+    file, row = dataset.frames[decision.recording_id, decision.frame_index]
+    original = np.load(root / file)[row]
+    expected = AugmentTransform.from_record(variant[0]).image(original)
+    assert np.array_equal(dataset[index]["image"].permute(1, 2, 0).numpy(), expected)
+
+
+def test_clip_uses_only_maps_up_to_the_frame(built):
+    root = built / "data/endocausal"
+    datasets = [EndoCausalDataset(root, s) for s in ("train", "val", "test")]
+    dataset, index = next(
+        (ds, i)
+        for ds in datasets
+        for i, d in enumerate(ds.decisions)
+        if d.geometry_available and ds.views.get(d.episode_id)
+    )
+    decision = dataset.decisions[index]
+    views = dataset.views[decision.episode_id]
+    upto = [v for v in views if v.frame_index <= decision.frame_index]
+    maps = np.load(root / "pointmaps" / views[0].file)
+    clip = dataset[index]["clip"].numpy()
+    used = {v.index_in_file for v in upto}
+    for j in range(clip.shape[1]):
+        assert any(np.array_equal(clip[:, j], maps[k].astype(np.float32)) for k in used)
+    assert np.array_equal(clip[:, -1], maps[upto[-1].index_in_file].astype(np.float32))
+    off = next(i for i, d in enumerate(dataset.decisions) if not d.geometry_available)
+    assert not dataset[off]["clip"].any()
+
+
+def test_a_two_worker_loader_iterates(built):
+    dataset = EndoCausalDataset(built / "data/endocausal", "train")
+    loader = DataLoader(dataset, batch_size=8, num_workers=2)
+    batches = [batch for _, batch in zip(range(3), loader)]
+    assert len(batches) == 3 and batches[0]["image"].shape == (8, 3, 80, 96)

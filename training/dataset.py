@@ -1,0 +1,168 @@
+"""Training loader over the assembled dataset (data/endocausal): one sample per decision.
+
+Frames and point maps are opened lazily with ``mmap_mode="r"`` in each worker; augmented
+variants are rendered on the fly from the original frame with ``AugmentTransform``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from enum import StrEnum
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset
+
+from pipeline.augment import AugmentTransform
+from pipeline.rules.point_map_pack import MAP_SHAPE, VIEWS, pack_point_maps
+from schemas.augment import AugmentVariant
+from schemas.dataset import FrameLocation
+from schemas.pointmaps import PointMapIndex
+from schemas.records import Episode
+from schemas.split import SplitDecision
+from schemas.tables import read_records
+from schemas.vocab import Split
+
+_CLASS_TARGETS = (
+    "navigation_state",
+    "safety_constraint",
+    "opening_shape",
+    "motion_action",
+    "reconstruction_action",
+    "reconstruction_state_prev",
+)
+_FLAGS = tuple(f"{kind}_{lesion}" for kind in ("lesion_present", "write") for lesion in ("polyp", "ulcer", "stenosis"))
+
+
+def _class_index(value: StrEnum) -> int:
+    return list(type(value)).index(value)
+
+
+class EndoCausalDataset(Dataset[dict[str, Any]]):
+    """The decisions of one split, each with its image, history, instruction, geometry clip and targets.
+
+    ``image`` is uint8 (3, H, W), ``history`` uint8 (history, 3, H, W): the episode's previous
+    ``history`` stride-decision frames, oldest first, the earliest repeated at the start (the
+    current frame when there is none). ``clip`` is float32 (4, 16, 112, 112): the episode's
+    point maps with frame_index <= the decision's frame, packed; zeros when geometry is
+    unavailable. Class targets are indices into their ``schemas.vocab`` enum.
+    """
+
+    def __init__(self, root: str | Path, split: Split | str, history: int = 4) -> None:
+        self.root = Path(root)
+        self.history = history
+        tables = self.root / "tables"
+        self.instruction: str = json.loads((self.root / "meta" / "info.json").read_text())["instruction"]
+        self.decisions = read_records(tables / "decisions.parquet", SplitDecision, where={"split": Split(split).value})
+        self.episodes = {e.episode_id: e for e in read_records(tables / "episodes.parquet", Episode)}
+        self.transforms = {
+            v.episode_id: AugmentTransform.from_record(v)
+            for v in read_records(tables / "augment_variants.parquet", AugmentVariant)
+        }
+        self.frames = {
+            (f.recording_id, f.frame_index): (f.file, f.row)
+            for f in read_records(tables / "frames_index.parquet", FrameLocation)
+        }
+        self.views: dict[str, list[PointMapIndex]] = {}
+        for view in read_records(tables / "pointmap_index.parquet", PointMapIndex):
+            self.views.setdefault(view.episode_id, []).append(view)
+        steps: dict[str, list[int]] = {}
+        for d in self.decisions:
+            if not d.is_transition:
+                steps.setdefault(d.episode_id, []).append(d.frame_index)
+        self.steps = {episode: sorted(frames) for episode, frames in steps.items()}
+        self._arrays: dict[str, np.ndarray] = {}
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {**self.__dict__, "_arrays": {}}
+
+    def __len__(self) -> int:
+        return len(self.decisions)
+
+    def _array(self, file: str) -> np.ndarray:
+        if file not in self._arrays:
+            self._arrays[file] = np.load(self.root / file, mmap_mode="r")
+        return self._arrays[file]
+
+    def frame(self, decision: SplitDecision, frame_index: int) -> np.ndarray:
+        """The uint8 (H, W, 3) frame of ``decision``'s episode, rendered for an augmented variant."""
+        file, row = self.frames[decision.recording_id, frame_index]
+        rgb = np.array(self._array(file)[row])
+        transform = self.transforms.get(decision.episode_id)
+        return transform.image(rgb) if transform is not None else rgb
+
+    def history_frames(self, decision: SplitDecision) -> list[int]:
+        """Frame indices of the ``history`` stride decisions before ``decision``, earliest repeated at the start."""
+        previous = [f for f in self.steps.get(decision.episode_id, []) if f < decision.frame_index][-self.history :]
+        pad = previous[0] if previous else decision.frame_index
+        return [pad] * (self.history - len(previous)) + previous
+
+    def clip(self, decision: SplitDecision) -> np.ndarray:
+        """The packed point maps available at ``decision``: float32 (4, 16, 112, 112)."""
+        views = [v for v in self.views.get(decision.episode_id, []) if v.frame_index <= decision.frame_index]
+        if not decision.geometry_available or not views:
+            return np.zeros((MAP_SHAPE[0], VIEWS, *MAP_SHAPE[1:]), np.float32)
+        maps = [np.asarray(self._array(f"pointmaps/{v.file}")[v.index_in_file]) for v in views]
+        return pack_point_maps(maps).astype(np.float32)
+
+    def __getitem__(self, index: int) -> dict[str, Any]:
+        d = self.decisions[index]
+        episode = self.episodes[d.episode_id]
+        image = torch.from_numpy(self.frame(d, d.frame_index)).permute(2, 0, 1).contiguous()
+        history = np.stack([self.frame(d, f) for f in self.history_frames(d)])
+        sample: dict[str, Any] = {
+            "episode_id": d.episode_id,
+            "frame_index": d.frame_index,
+            "image": image,
+            "history": torch.from_numpy(history).permute(0, 3, 1, 2).contiguous(),
+            "instruction": self.instruction,
+            "geometry_available": d.geometry_available,
+            "clip": torch.from_numpy(self.clip(d)),
+            "reasoning": d.reasoning,
+            "report_polyp_present": episode.report_polyp_present,
+            "report_ulcer_present": episode.report_ulcer_present,
+            "report_stenosis_present": episode.report_stenosis_present,
+            "report_opening_shape": _class_index(episode.opening_shape),
+            "report_termination": _class_index(episode.termination),
+        }
+        sample.update((name, _class_index(getattr(d, name))) for name in _CLASS_TARGETS)
+        sample.update((name, getattr(d, name)) for name in _FLAGS)
+        return sample
+
+
+def bench_loader(root: Path, split: Split, batch_size: int, batches: int, workers: int = 2) -> list[str]:
+    """Samples/s through a DataLoader, and the dataset's bytes per episode scaled to 400 + 2,200 episodes."""
+    dataset = EndoCausalDataset(root, split)
+    loader = DataLoader(
+        dataset, batch_size=batch_size, shuffle=True, num_workers=workers, generator=torch.Generator().manual_seed(0)
+    )
+    start, seen = time.perf_counter(), 0
+    for i, batch in enumerate(loader):
+        seen += len(batch["image"])
+        if i + 1 == batches:
+            break
+    rate = seen / (time.perf_counter() - start)
+    info = json.loads((root / "meta" / "info.json").read_text())
+    episodes = info["counts"]["episodes"]
+    decisions = sum(info["counts"]["decisions"].values())
+    augmented_rows = sum(
+        d.variant != "original" for d in read_records(root / "tables" / "decisions.parquet", SplitDecision)
+    )
+    size = {
+        name: sum(p.stat().st_size for p in (root / name).rglob("*") if p.is_file())
+        for name in ("tables", "frames", "pointmaps")
+    }
+    per_augmented = size["tables"] * augmented_rows / decisions / max(episodes["augmented"], 1)
+    per_original = (
+        size["frames"] + size["pointmaps"] + size["tables"] * (decisions - augmented_rows) / decisions
+    ) / episodes["original"]
+    full = 400 * per_original + 2200 * per_augmented
+    return [
+        f"loader: {seen} samples in {seen / rate:.2f} s: {rate:.1f} samples/s ({workers} workers, batch {batch_size})",
+        f"size: {per_original / 2**20:.2f} MiB per original episode, "
+        f"{per_augmented / 2**10:.1f} KiB per augmented episode; "
+        f"full scale (400 recordings + 2,200 augmented) ~ {full / 2**30:.2f} GiB",
+    ]
