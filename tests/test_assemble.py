@@ -4,49 +4,26 @@ from __future__ import annotations
 
 import itertools
 import json
-import os
-import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-import yaml
 
 from pipeline.video import iter_video_frames
 from schemas.dataset import FrameLocation
 from schemas.pointmaps import PointMapIndex
 from schemas.split import SplitDecision
 from schemas.tables import read_records
-
-ROOT = Path(__file__).resolve().parents[1]
-BIN = Path(sys.executable).parent
+from tests.project_copy import copy_project, run
 
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory) -> Path:
     """A copy of the project with 2 recordings at 96 x 80, reproduced through the assemble stage."""
-    dest = tmp_path_factory.mktemp("assemble")
-    listing = ["git", "ls-files", "--cached", "--others", "--exclude-standard", "-z"]
-    files = subprocess.run(listing, cwd=ROOT, capture_output=True, text=True, check=True).stdout.split("\0")
-    for name in filter(None, files):
-        if (ROOT / name).is_file() and not name.startswith("data/") and name != "dvc.lock":
-            (dest / name).parent.mkdir(parents=True, exist_ok=True)
-            shutil.copy2(ROOT / name, dest / name)
-    params = yaml.safe_load((dest / "params.yaml").read_text())
-    params["sample"].update(recordings=2, width=96, height=80)
-    (dest / "params.yaml").write_text(yaml.safe_dump(params, sort_keys=False))
-    env = {**os.environ, "PATH": f"{BIN}{os.pathsep}{os.environ['PATH']}"}
-    for args in (
-        ["git", "init", "-q"],
-        ["git", "add", "-A"],
-        ["git", "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "copy"],
-        ["dvc", "repro", "assemble"],
-    ):
-        done = subprocess.run(args, cwd=dest, env=env, capture_output=True, text=True)
-        assert done.returncode == 0, f"{args}:\n{done.stdout}\n{done.stderr}"
+    dest = copy_project(tmp_path_factory.mktemp("assemble"))
+    run(["dvc", "repro", "assemble"], dest)
     return dest
 
 
