@@ -15,18 +15,11 @@ from pipeline.config import Params, load_params
 from pipeline.phantom.episode import RecordingSpec, simulate_episode
 from pipeline.phantom.sample import recording_specs, write_sample
 from pipeline.rules.motor_command import motor_command
+from pipeline.rules.timeline import ORDER
 from schemas.records import RecordingMetadata
 from schemas.vocab import OPENING_SHAPE_CLASSES, EventType, MotionAction, OpeningShape, Organ, Termination
 
-REQUIRED_ORDER = [
-    EventType.USABLE_VIEW,
-    EventType.STENOSIS_CONFIRMATION,
-    EventType.RECONSTRUCTION_START,
-    EventType.STENOSIS_ENTRY,
-    EventType.DISTAL_END_CONFIRMATION,
-    EventType.RECONSTRUCTION_STOP,
-    EventType.TERMINATION,
-]
+REQUIRED_ORDER = list(ORDER)
 
 
 def tiny_params(**sample) -> Params:

@@ -19,8 +19,8 @@ Figures are means over frames, per dataset. Ground truth comes from
   the negated code) is defined there.
 
 Every backend ``pointmaps.backend`` can name is tried; one whose loader raises a
-RuntimeError (:class:`~pipeline.pointmaps.EstimatorUnavailable`: no such module; or the
-backend's own, e.g. no checkpoint) is listed as not available, with the reason.
+:class:`~pipeline.pointmaps.EstimatorUnavailable` (no such module, or the backend's own
+subclass of it, e.g. no checkpoint) is listed as not available, with the reason.
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ import cv2
 import numpy as np
 
 from pipeline.config import PointMapParams
-from pipeline.pointmaps import DepthEstimator, load_estimator
+from pipeline.pointmaps import DepthEstimator, EstimatorUnavailable, load_estimator
 from pipeline.raw_layout import METADATA, VIDEO
 from pipeline.video import iter_video_frames
 from schemas.records import Intrinsics, RecordingMetadata
@@ -251,7 +251,7 @@ def backend_errors(
     for backend in get_args(PointMapParams.model_fields["backend"].annotation):
         try:
             estimator = load_estimator(params.model_copy(update={"backend": backend}))
-        except RuntimeError as exc:  # EstimatorUnavailable, or the backend's missing checkpoint or environment
+        except EstimatorUnavailable as exc:  # no such backend, or its checkpoint or environment is missing
             results[backend] = str(exc)
             continue
         results[backend] = evaluate(estimator, sequences())
