@@ -28,7 +28,7 @@ stages:
     cmd: endocausal ingest --params params.yaml --raw data/raw --out data/ingest
     deps:
       - data/raw
-      - pipeline/ingest.py
+      - pipeline/stages/ingest.py
       - schemas/records.py
       - schemas/vocab.py
       - schemas/tables.py
@@ -44,7 +44,7 @@ stages:
     deps:
       - data/ingest
       - data/raw
-      - pipeline/propose.py
+      - pipeline/stages/propose.py
       - pipeline/proposers
       - annotator/masks.py
     params:
@@ -59,7 +59,7 @@ stages:
       - data/proposals
       - data/ingest
       - data/raw
-      - pipeline/export_review.py
+      - pipeline/stages/export_review.py
       - annotator
     params:
       - review_export
@@ -73,7 +73,7 @@ stages:
       - ${review.dir}
       - data/proposals
       - data/ingest
-      - pipeline/review_import.py
+      - pipeline/stages/review_import.py
       - annotator
     params:
       - review
@@ -85,7 +85,7 @@ stages:
     cmd: endocausal hulls --params params.yaml --instances data/review/instances.parquet --out data/labels/hulls.parquet
     deps:
       - data/review
-      - pipeline/hulls.py
+      - pipeline/core/hulls.py
       - schemas/records.py
     outs:
       - data/labels/hulls.parquet
@@ -97,7 +97,7 @@ stages:
       - data/labels/hulls.parquet
       - data/review
       - data/ingest
-      - pipeline/labels.py
+      - pipeline/core/labelling.py
       - pipeline/rules
     params:
       - labels
@@ -111,7 +111,7 @@ stages:
     deps:
       - data/ingest
       - data/labels/decisions.parquet
-      - pipeline/split.py
+      - pipeline/core/split.py
       - schemas/split.py
     params:
       - split
@@ -127,9 +127,9 @@ stages:
       - data/review
       - data/ingest
       - data/raw
-      - pipeline/augment.py
-      - pipeline/augment_stage.py
-      - pipeline/labels.py
+      - pipeline/core/augment.py
+      - pipeline/stages/augment.py
+      - pipeline/core/labelling.py
       - pipeline/rules
       - schemas/augment.py
     params:
@@ -164,7 +164,7 @@ stages:
       - data/augment
       - data/pointmaps
       - data/proposals
-      - pipeline/assemble.py
+      - pipeline/stages/assemble.py
       - schemas/dataset.py
     params:  # the dataset's sections (pipeline.config.DATASET_SECTIONS), recorded in meta/params.json
       - seed
@@ -207,7 +207,7 @@ stages:
       - data/endocausal/tables
       - data/endocausal/frames
       - data/endocausal/meta
-      - pipeline/lerobot_export.py
+      - pipeline/stages/export_lerobot.py
       - pipeline/rules/output_format.py
       - pipeline/rules/motor_command.py
     params:
@@ -227,14 +227,14 @@ stages:
       - data/endocausal/meta
       - data/raw
       - pipeline/audit
-      - pipeline/dataset_dir.py
-      - pipeline/labels.py
+      - pipeline/core/dataset_layout.py
+      - pipeline/core/labelling.py
       - pipeline/rules
-      - pipeline/augment.py
-      - pipeline/augment_stage.py
-      - pipeline/hulls.py
-      - pipeline/split.py
-      - pipeline/ingest.py
+      - pipeline/core/augment.py
+      - pipeline/stages/augment.py
+      - pipeline/core/hulls.py
+      - pipeline/core/split.py
+      - pipeline/stages/ingest.py
       - pipeline/pointmaps
       - annotator/matching.py
       - schemas
@@ -251,12 +251,12 @@ stages:
     desc: "Closed-loop trials of the rule-based expert in the phantom simulator: robot_trial.trials_per_procedure per organ (the paper's 36), judged by the five criteria of SPEC 4; logs, videos, Table I row"
     cmd: endocausal robot-trial --policy expert --backend sim --params params.yaml --out reports/robot_trial/expert --metrics metrics/robot_trial_expert.json
     deps:
-      - pipeline/robot_trial.py
+      - pipeline/stages/robot_trial.py
       - pipeline/runtime
       - pipeline/phantom
       - pipeline/rules
-      - pipeline/labels.py
-      - pipeline/hulls.py
+      - pipeline/core/labelling.py
+      - pipeline/core/hulls.py
       - pipeline/pointmaps
       - annotator/masks.py
     params:
@@ -343,7 +343,7 @@ stages:
       - training/device.py
       - training/pointmap_encoder.py
       - pipeline/rules/output_format.py
-      - pipeline/augment.py
+      - pipeline/core/augment.py
     params:
       - train.seed
       - train.device
@@ -390,7 +390,7 @@ stages:
       - training/device.py
       - training/pointmap_encoder.py
       - pipeline/rules/output_format.py
-      - pipeline/augment.py
+      - pipeline/core/augment.py
     params:
       - train.seed
       - train.device
@@ -421,7 +421,7 @@ stages:
       - data/endocausal/frames
       - data/endocausal/pointmaps
       - data/endocausal/meta
-      - pipeline/evaluation.py
+      - pipeline/stages/evaluate.py
       - pipeline/rules/output_format.py
       - pipeline/rules/report.py
       - pipeline/rules/reconstruction.py
@@ -446,7 +446,7 @@ stages:
       - models/stage2
       - ${train.backbone.checkpoint}
       - metrics/evaluate_stenovla.json
-      - pipeline/robot_trial.py
+      - pipeline/stages/robot_trial.py
       - pipeline/runtime
       - pipeline/phantom
       - pipeline/rules
@@ -484,7 +484,7 @@ stages:
     deps:
       - metrics/robot_trial_stenovla.json
       - metrics/robot_trial_expert.json
-      - pipeline/results_table.py
+      - pipeline/stages/results.py
     outs:
       - reports/table_i.md:
           cache: false

@@ -19,7 +19,7 @@ import numpy as np
 from annotator.geometry import checked_polygon
 from annotator.masks import CocoRle, decode_coco_rle, mask_polygon
 from annotator.review import ImportFailed, ImportProblem, ImportResult, ReviewedInstance
-from pipeline.atomic import atomic_path
+from schemas.atomic import atomic_path
 from schemas.records import Proposal, RecordingMetadata
 from schemas.vocab import InstanceClass
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from annotator.masks import CocoRle, decode_coco_rle, encode_cvat_rle, mask_polygon
-from pipeline.atomic import atomic_path
+from schemas.atomic import atomic_path
 from schemas.records import Proposal, RecordingMetadata
 from schemas.vocab import OPENING_SHAPE_CLASSES, EventType, InstanceClass, RecoveryKind, Termination
 

@@ -34,7 +34,7 @@ def sample(
 ) -> None:
     """Simulate phantom recordings (the embedded sample data)."""
     from pipeline.config import load_params
-    from pipeline.phantom.sample import write_sample
+    from pipeline.stages.sample import write_sample
 
     write_sample(load_params(params), out, annotations, groundtruth)
 
@@ -56,8 +56,8 @@ def ingest(
 ) -> None:
     """Validate raw recordings, checksum them and write manifest, recordings and frames tables."""
     from pipeline.config import ParamsError, load_params
-    from pipeline.ingest import IngestError
-    from pipeline.ingest import ingest as run_ingest
+    from pipeline.core.raw_checks import IngestError
+    from pipeline.stages.ingest import ingest as run_ingest
 
     try:
         summary = run_ingest(raw, out, load_params(params))
@@ -72,8 +72,8 @@ def bench_render_command(
     params: Path = PARAMS,
 ) -> None:
     """Print the phantom renderer's frames/s at the sample resolution."""
-    from pipeline.bench import bench_render
     from pipeline.config import load_params
+    from pipeline.tools.bench_render import bench_render
 
     p = load_params(params)
     for organ, fps in bench_render(p, frames).items():
@@ -89,7 +89,7 @@ def propose(
 ) -> None:
     """Propose instance masks for every recording (SAM 3 or the classical proposer)."""
     from pipeline.config import load_params
-    from pipeline.propose import propose as run_propose
+    from pipeline.stages.propose import propose as run_propose
 
     p = load_params(params)
     typer.echo(
@@ -108,7 +108,7 @@ def export_review_command(
 ) -> None:
     """Export proposals as review tasks (CVAT for video, COCO, Label Studio)."""
     from pipeline.config import load_params
-    from pipeline.export_review import export_review
+    from pipeline.stages.export_review import export_review
 
     n = export_review(proposals, ingest_dir, raw, out, load_params(params))
     typer.echo(f"export-review: {n} recordings -> {out}")
@@ -126,7 +126,7 @@ def review_import_command(
     """Import the annotators' reviewed files and match them to the proposals."""
     from annotator.review import ImportFailed
     from pipeline.config import load_params
-    from pipeline.review_import import review_import
+    from pipeline.stages.review_import import review_import
 
     p = load_params(params)
     if lenient is not None:
@@ -153,7 +153,7 @@ def proposals_quality_command(
 ) -> None:
     """Print mean IoU per class and backend on the simulator, and polyp IoU on real frames."""
     from pipeline.config import load_params
-    from pipeline.proposal_quality import (
+    from pipeline.tools.proposal_quality import (
         classical_polyp_mask,
         format_real,
         format_simulator,
@@ -185,7 +185,7 @@ def hulls_command(
 ) -> None:
     """Convex hull, centroid, area and bounding box of every reviewed instance."""
     from pipeline.config import load_params
-    from pipeline.hulls import hulls
+    from pipeline.stages.hulls import hulls
 
     typer.echo(f"{hulls(instances, out, load_params(params))} -> {out}")
 
@@ -200,9 +200,9 @@ def labels(
 ) -> None:
     """Label every episode: navigation states, actions, reconstruction, safety, memory, reasoning."""
     from pipeline.config import load_params
-    from pipeline.labels import label
     from pipeline.rules.opening_shape import OpeningShapeError
     from pipeline.rules.timeline import TimelineError
+    from pipeline.stages.labels import label
 
     try:
         episodes, decisions = label(hulls, review, ingest_dir, out, load_params(params))
@@ -219,8 +219,8 @@ def bench_labels_command(
     params: Path = PARAMS,
 ) -> None:
     """Time hulls and labels on a generated full-scale annotation set (frames/s, peak memory)."""
-    from pipeline.bench_labels import bench_labels
     from pipeline.config import load_params
+    from pipeline.tools.bench_labels import bench_labels
 
     for line in bench_labels(load_params(params), out, episodes, frames):
         typer.echo(line)
@@ -235,7 +235,8 @@ def split_command(
 ) -> None:
     """Assign each recording to train, val or test (stratified by organ) and check for leakage."""
     from pipeline.config import load_params
-    from pipeline.split import SplitError, split
+    from pipeline.core.split import SplitError
+    from pipeline.stages.split import split
 
     try:
         summary = split(recordings, decisions, out, load_params(params))
@@ -255,10 +256,11 @@ def augment_command(
     params: Path = PARAMS,
 ) -> None:
     """Seeded, relabelled augmented variants of every training recording (SPEC 3.15)."""
-    from pipeline.augment_stage import AugmentError, augment
     from pipeline.config import load_params
+    from pipeline.core.augment import AugmentError
     from pipeline.rules.opening_shape import OpeningShapeError
     from pipeline.rules.timeline import TimelineError
+    from pipeline.stages.augment import augment
 
     try:
         summary = augment(assignments, hulls, review, ingest_dir, raw, out, load_params(params))
@@ -285,7 +287,7 @@ def pointmaps_command(
         return
     from pipeline.config import load_params
     from pipeline.pointmaps import EstimatorUnavailable
-    from pipeline.pointmaps.stage import pointmaps
+    from pipeline.stages.pointmaps import pointmaps
 
     p = load_params(params)
     try:
@@ -306,7 +308,7 @@ def pointmaps_error_command(
 ) -> None:
     """Print each backend's scale-invariant depth error against simulator and real ground truth."""
     from pipeline.config import load_params
-    from pipeline.pointmaps.depth_error import backend_errors, format_errors, real_sequences, simulator_sequences
+    from pipeline.tools.depth_error import backend_errors, format_errors, real_sequences, simulator_sequences
 
     if real and not (realdata / "DEPTH_MANIFEST.csv").is_file():
         _fail(f"{realdata}: no DEPTH_MANIFEST.csv (pass --realdata, or --no-real)")
@@ -333,9 +335,9 @@ def assemble_command(
     params: Path = PARAMS,
 ) -> None:
     """Assemble the released dataset: tables, frames, point maps, meta, plots and dataset card."""
-    from pipeline.assemble import AssembleError, Inputs, assemble
     from pipeline.config import load_params
-    from pipeline.split import SplitError
+    from pipeline.core.split import SplitError
+    from pipeline.stages.assemble import AssembleError, Inputs, assemble
 
     inputs = Inputs(ingest_dir, raw, review, labels, split_dir, augment_dir, pointmaps_dir, proposals_dir)
     try:
@@ -372,7 +374,7 @@ def export_lerobot_command(
 ) -> None:
     """Export the assembled dataset in the LeRobotDataset v3.0 layout (one frame per stride decision)."""
     from pipeline.config import load_params
-    from pipeline.lerobot_export import LeRobotExportError, export_lerobot
+    from pipeline.stages.export_lerobot import LeRobotExportError, export_lerobot
 
     loaded = load_params(params)
     try:
@@ -398,8 +400,8 @@ def provenance_command(
     """Print where one label came from: raw files, proposal, review, hull, events, rules, augmentation, code."""
     import json
 
-    from pipeline.dataset_dir import DatasetDirError, open_dataset
-    from pipeline.provenance import ProvenanceError, format_provenance, instance_provenance, sample_provenance
+    from pipeline.core.dataset_layout import DatasetDirError, open_dataset
+    from pipeline.tools.provenance import ProvenanceError, format_provenance, instance_provenance, sample_provenance
 
     if (episode is None) != (step is None) or (episode is None and instance is None):
         _fail("give EPISODE and STEP, or --instance ID (or all three)")
@@ -459,7 +461,7 @@ def robot_trial_command(
     from datetime import UTC, datetime
 
     from pipeline.config import ParamsError, load_params
-    from pipeline.robot_trial import PolicyName, PolicySpec, hardware_run, robot_trial
+    from pipeline.stages.robot_trial import PolicyName, PolicySpec, hardware_run, robot_trial
 
     if policy not in {name.value for name in PolicyName}:
         _fail(f"--policy {policy!r}: expected expert or stenovla")
@@ -605,7 +607,7 @@ def evaluate_command(
 ) -> None:
     """Open-loop evaluation of StenoVLA-3D on the recorded episodes of evaluate.split: Semantic, Action, report."""
     from pipeline.config import ParamsError, load_params
-    from pipeline.evaluation import EvaluationError, evaluate, write_evaluation
+    from pipeline.stages.evaluate import EvaluationError, evaluate, write_evaluation
     from training.policy import StenoVLAPolicy
 
     if not checkpoint.is_dir():
@@ -634,7 +636,7 @@ def results_command(
     out: Path = typer.Option(Path("reports/table_i.md"), help="the Markdown table"),
 ) -> None:
     """Table I (Semantic, Action, Esophag., Colon., Avg.) of every policy, beside the paper's row."""
-    from pipeline.results_table import write_results
+    from pipeline.stages.results import write_results
 
     try:
         typer.echo(write_results(metrics, out), nl=False)

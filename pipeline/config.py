@@ -17,7 +17,7 @@ class _Section(BaseModel):
 
 
 class ExecutorParams(_Section):
-    """How every per-episode stage runs (pipeline/executor.py); results never depend on it."""
+    """How every per-episode stage runs (pipeline/core/executor.py); results never depend on it."""
 
     backend: Literal["local", "ray"] = Field("local", description="local: a process pool here; ray: Ray tasks")
     workers: int = Field(
@@ -268,7 +268,7 @@ class AssembleParams(_Section):
 
 
 class LeRobotParams(_Section):
-    """The optional LeRobotDataset v3.0 export of data/endocausal (pipeline/lerobot_export.py)."""
+    """The optional LeRobotDataset v3.0 export of data/endocausal (pipeline/stages/export_lerobot.py)."""
 
     include_augmented: bool = Field(False, description="also export the augmented training variants (re-rendered)")
     episodes_per_file: int = Field(50, ge=1, description="episodes packed into one data parquet and one video file")
@@ -509,7 +509,7 @@ class RuntimeParams(_Section):
 
 
 class RobotTrialParams(_Section):
-    """``endocausal robot-trial`` with the simulator backend (pipeline/robot_trial.py)."""
+    """``endocausal robot-trial`` with the simulator backend (pipeline/stages/robot_trial.py)."""
 
     seed: int = Field(20261212, ge=0, description="draws every trial's phantom and start pose")
     trials_per_procedure: int = Field(2, ge=1, description="trials per organ; the paper's protocol is 36")
@@ -517,7 +517,7 @@ class RobotTrialParams(_Section):
 
 
 class EvaluateParams(_Section):
-    """Open-loop evaluation (pipeline/evaluation.py): the recorded episodes of one split, decoded by train.decode."""
+    """Open-loop evaluation (pipeline/stages/evaluate.py): the recorded episodes of one split, decoded by train.decode."""
 
     split: Split = Field(Split.TEST, description="the split whose recorded (unaugmented) episodes are replayed")
 

@@ -1,6 +1,6 @@
 """Records of the augmentation stage (SPEC §3.15): the drawn parameters of every variant.
 
-A row holds everything ``pipeline.augment.AugmentTransform`` needs, so a variant's pixels,
+A row holds everything ``pipeline.core.augment.AugmentTransform`` needs, so a variant's pixels,
 masks and hulls are re-rendered exactly from it, on disk or on the fly in the loader.
 """
 

@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from pipeline.atomic import atomic_path
+from schemas.atomic import atomic_path
 from schemas.audit import Violation
 from schemas.augment import AugmentVariant
 from schemas.dataset import FrameLocation

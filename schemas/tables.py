@@ -20,8 +20,8 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 from pydantic import TypeAdapter, ValidationError
 
-from pipeline.atomic import atomic_path
 from schemas.arrow import arrow_schema
+from schemas.atomic import atomic_path
 from schemas.records import Record
 
 R = TypeVar("R", bound=Record)

@@ -149,3 +149,7 @@ class Split(StrEnum):
     TRAIN = "train"
     VAL = "val"
     TEST = "test"
+
+
+ORIGINAL = "original"
+"""The variant name of a recorded (unaugmented) episode; augmented ones are aug-1 .. aug-n."""

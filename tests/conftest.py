@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from hypothesis import settings
 
-from pipeline.phantom.sample import write_command_log, write_video
-from pipeline.raw_layout import COMMANDS, METADATA, VIDEO
+from pipeline.core.raw_layout import COMMANDS, METADATA, VIDEO, write_command_log
+from pipeline.core.video import write_video
 from schemas.records import Intrinsics, RecordingMetadata, RecordingSource
 from schemas.vocab import MotionAction, Organ
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from pipeline.labels import EpisodeInputs
+from pipeline.core.labelling import EpisodeInputs
 from pipeline.rules.motor_command import motor_command
 from pipeline.rules.timeline import ORDER
 from schemas.records import Event, FrameRecord, Hull, InstanceAnnotation, Intrinsics, RecordingMetadata, RecordingSource

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from pipeline.propose import proposal_record
 from pipeline.proposers.base import MaskProposal
+from pipeline.proposers.proposals import proposal_record
 from schemas.records import Intrinsics, Proposal, RecordingMetadata, RecordingSource
 from schemas.vocab import InstanceClass, Organ, ProposerBackend
 

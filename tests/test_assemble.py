@@ -12,7 +12,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from pipeline.config import DATASET_SECTIONS, Params, dataset_params, dataset_params_hash, load_params
-from pipeline.video import iter_video_frames
+from pipeline.core.video import iter_video_frames
 from schemas.dataset import DATASET_TABLES, FrameLocation
 from schemas.pointmaps import PointMapIndex
 from schemas.split import SplitDecision

@@ -9,13 +9,12 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from pipeline.augment import AugmentTransform, augmented_inputs
-from pipeline.augment_stage import augment, variant_seed
 from pipeline.config import AugmentParams, ExecutorParams, LabelParams, Params, load_params
-from pipeline.labels import EpisodeInputs, label_episode
-from pipeline.phantom.sample import write_video
-from pipeline.raw_layout import VIDEO
-from pipeline.video import iter_video_frames
+from pipeline.core.augment import AugmentTransform, augmented_inputs, variant_seed
+from pipeline.core.labelling import EpisodeInputs, label_episode
+from pipeline.core.raw_layout import VIDEO
+from pipeline.core.video import iter_video_frames, write_video
+from pipeline.stages.augment import augment
 from schemas.augment import AugmentVariant
 from schemas.records import Decision, Event, FrameRecord, Hull, InstanceAnnotation, RecordingMetadata
 from schemas.split import SplitAssignment

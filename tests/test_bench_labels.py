@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from pipeline.bench_labels import bench_labels, generate
 from pipeline.config import load_params
+from pipeline.tools.bench_labels import bench_labels, generate
 from schemas.records import Decision, Event, FrameRecord, InstanceAnnotation, RecordingMetadata
 from schemas.tables import read_records
 

@@ -8,7 +8,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
-from pipeline.augment import AugmentTransform
+from pipeline.core.augment import AugmentTransform
 from schemas.augment import AugmentVariant
 from schemas.tables import read_records
 from tests.test_assemble import built
@@ -108,10 +108,10 @@ def test_episode_chunks_keep_frame_order_and_add_transitions(built):
 
 def test_written_augmented_frames_are_read_and_equal_the_rendered_ones(built, tmp_path):
     """augment.write_frames: assemble carries the pre-rendered files and the loader reads them."""
-    from pipeline.assemble import Inputs, assemble
     from pipeline.audit.run import audit
-    from pipeline.augment_stage import write_frames
     from pipeline.config import load_params
+    from pipeline.core.augment import write_frames
+    from pipeline.stages.assemble import Inputs, assemble
     from schemas.records import Decision
     from schemas.tables import write_table
 

@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import pipeline.pointmaps.depth_error as depth_error
+import pipeline.tools.depth_error as depth_error
 from pipeline.config import PointMapParams
 from pipeline.pointmaps import EstimatorUnavailable, load_estimator
-from pipeline.pointmaps.depth_error import (
+from pipeline.tools.depth_error import (
     backend_errors,
     evaluate,
     format_errors,

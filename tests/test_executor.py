@@ -13,7 +13,7 @@ import ray
 from pydantic import ValidationError
 
 from pipeline.config import ExecutorParams
-from pipeline.executor import IN_FLIGHT_PER_WORKER, map_episodes, ray_session
+from pipeline.core.executor import IN_FLIGHT_PER_WORKER, map_episodes, ray_session
 
 # Ray workers cannot import this module (tests/ is on the driver's path only): ship it by value.
 ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])

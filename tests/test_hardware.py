@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from pipeline.config import load_params
-from pipeline.phantom.sample import write_video
+from pipeline.core.video import write_video
 from pipeline.rules.motor_command import MOTOR_COMMANDS, motor_command
 from pipeline.runtime.hardware import HardwareCamera, MotorDriver, MotorDriverError, command_line
 from pipeline.runtime.loop import FrameLost, run_episode
@@ -128,7 +128,7 @@ def test_the_loop_on_the_hardware_backend_stops_on_a_lost_frame(tmp_path, emulat
 
 
 def test_hardware_run_writes_its_log_in_dry_run(tmp_path, monkeypatch):
-    import pipeline.robot_trial as robot_trial
+    import pipeline.stages.robot_trial as robot_trial
 
     texts = [output(N.EXPLORE_LUMEN, A.RIGHT), output(N.COMPLETED, A.STOP)]
     monkeypatch.setattr(robot_trial, "_stenovla", lambda checkpoint, params: ScriptedPolicy(texts))

@@ -13,7 +13,8 @@ from typer.testing import CliRunner
 
 from pipeline.cli import app
 from pipeline.config import Params, load_params
-from pipeline.hulls import convex_hulls, hulls
+from pipeline.core.hulls import convex_hulls
+from pipeline.stages.hulls import hulls
 from schemas.records import Hull, InstanceAnnotation
 from schemas.tables import read_records, write_table
 from schemas.vocab import InstanceClass, ReviewStatus

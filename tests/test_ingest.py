@@ -12,7 +12,8 @@ from typer.testing import CliRunner
 
 from pipeline.cli import app
 from pipeline.config import ExecutorParams, Params, load_params
-from pipeline.ingest import IngestError, ingest
+from pipeline.core.raw_checks import IngestError
+from pipeline.stages.ingest import ingest
 from schemas.records import FrameRecord, ManifestEntry, RecordingMetadata
 from schemas.tables import read_records
 

@@ -10,7 +10,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from pipeline.config import LabelParams
-from pipeline.labels import label_episode
+from pipeline.core.labelling import label_episode
 from schemas.records import Decision
 from schemas.tables import write_table
 from schemas.vocab import InstanceClass, MotionAction, RecoveryKind

@@ -13,9 +13,9 @@ import pyarrow.parquet as pq
 import pytest
 
 from pipeline.config import LeRobotParams
-from pipeline.lerobot_export import VIDEO_KEY, LeRobotExportError, export_lerobot
 from pipeline.rules.motor_command import motor_command
 from pipeline.rules.output_format import parse_output
+from pipeline.stages.export_lerobot import VIDEO_KEY, LeRobotExportError, export_lerobot
 from schemas.split import SplitDecision
 from schemas.tables import read_records
 from tests.test_assemble import built

@@ -10,8 +10,7 @@ from typer.testing import CliRunner
 
 from pipeline.cli import app
 from pipeline.config import Params, PhotometricParams, PointMapParams, load_params
-from pipeline.ingest import ingest
-from pipeline.phantom.sample import write_sample
+from pipeline.core.video import iter_video_frames
 from pipeline.pointmaps import (
     MAP_SIZE,
     DepthView,
@@ -22,10 +21,11 @@ from pipeline.pointmaps import (
     resized_intrinsics,
     view_point_maps,
 )
-from pipeline.pointmaps.depth_error import evaluate, scale_invariant_log_error, simulator_sequences
 from pipeline.pointmaps.photometric import MODEL_ID, photometric_depth, ray_geometry
-from pipeline.pointmaps.stage import pointmaps
-from pipeline.video import iter_video_frames
+from pipeline.stages.ingest import ingest
+from pipeline.stages.pointmaps import pointmaps
+from pipeline.stages.sample import write_sample
+from pipeline.tools.depth_error import evaluate, scale_invariant_log_error, simulator_sequences
 from schemas.pointmaps import PointMapIndex
 from schemas.records import Decision, Intrinsics, RecordingMetadata
 from schemas.tables import read_records, write_table

@@ -18,12 +18,12 @@ import numpy as np
 import pytest
 
 from pipeline import pointmaps
-from pipeline.atomic import sha256_tree
 from pipeline.config import Da3Params, PointMapParams
+from pipeline.core.raw_layout import VIDEO
+from pipeline.core.video import iter_video_frames
 from pipeline.pointmaps import point_map
 from pipeline.pointmaps.da3 import DA3_PYTHON, Da3Error, Da3Estimator, Da3Scene, confident, world_point_map
-from pipeline.raw_layout import VIDEO
-from pipeline.video import iter_video_frames
+from schemas.atomic import sha256_tree
 from schemas.records import Intrinsics
 
 TESTS = Path(__file__).resolve().parent

@@ -11,8 +11,9 @@ from typer.testing import CliRunner
 
 from pipeline.cli import app
 from pipeline.config import Params, load_params
-from pipeline.phantom.sample import write_sample
-from pipeline.proposal_quality import (
+from pipeline.proposers.proposals import make_proposer, recording_proposals
+from pipeline.stages.sample import write_sample
+from pipeline.tools.proposal_quality import (
     classical_polyp_mask,
     mean_by_dataset,
     real_pairs,
@@ -20,7 +21,6 @@ from pipeline.proposal_quality import (
     score_frame,
     simulator_quality,
 )
-from pipeline.propose import make_proposer, recording_proposals
 from schemas.records import Proposal, RecordingMetadata
 from schemas.tables import read_records, write_table
 from schemas.vocab import InstanceClass, ProposerBackend

@@ -10,9 +10,9 @@ import pytest
 
 from annotator.masks import mask_iou
 from pipeline.config import ClassicalParams, Params, load_params
-from pipeline.phantom.sample import write_sample
+from pipeline.core.video import iter_video_frames
 from pipeline.proposers.classical import MODEL_ID, ClassicalProposer, Detection, Tracker
-from pipeline.video import iter_video_frames
+from pipeline.stages.sample import write_sample
 from schemas.vocab import InstanceClass, ProposerBackend
 
 PARAMS = ClassicalParams()

@@ -13,11 +13,12 @@ import numpy as np
 import pytest
 
 from annotator.masks import CocoRle, decode_coco_rle
-from pipeline.atomic import sha256_tree
 from pipeline.config import ExecutorParams, Params, ProposeParams, load_params
-from pipeline.ingest import ingest
-from pipeline.propose import make_proposer, propose
+from pipeline.proposers.proposals import make_proposer
 from pipeline.proposers.sam3 import FrameObject, Sam3CheckpointError, Sam3Proposer, TrackLinker
+from pipeline.stages.ingest import ingest
+from pipeline.stages.propose import propose
+from schemas.atomic import sha256_tree
 from schemas.records import Proposal
 from schemas.tables import read_records
 from schemas.vocab import InstanceClass, ProposerBackend

@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from pipeline.atomic import sha256_file
 from pipeline.cli import app
+from schemas.atomic import sha256_file
 from schemas.records import InstanceAnnotation
 from schemas.split import SplitDecision
 from schemas.tables import read_records

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from pipeline.results_table import PAPER_ROW, write_results
+from pipeline.stages.results import PAPER_ROW, write_results
 
 
 def _metrics(policy: str, semantic: float | None, esophag: float, colon: float) -> dict:

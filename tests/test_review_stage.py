@@ -10,8 +10,8 @@ import pytest
 from annotator.cvat import CvatShape, CvatTag, CvatTrack, proposal_review_task, write_cvat_video
 from annotator.review import ImportFailed
 from pipeline.config import load_params
-from pipeline.ingest import ingest
-from pipeline.review_import import review_import
+from pipeline.stages.ingest import ingest
+from pipeline.stages.review_import import review_import
 from schemas.records import Event, InstanceAnnotation, Proposal, RecordingMetadata
 from schemas.tables import read_records, write_table
 from schemas.vocab import EventType, InstanceClass, ReviewStatus

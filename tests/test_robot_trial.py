@@ -14,7 +14,11 @@ from pipeline.config import Params, load_params
 from pipeline.phantom.anatomy import build_anatomy
 from pipeline.phantom.episode import RecordingSpec
 from pipeline.phantom.render import FIRST_POLYP, STENOSIS
-from pipeline.robot_trial import (
+from pipeline.rules.reasoning import SeenInstance, reasoning_text
+from pipeline.rules.report import EpisodeReport
+from pipeline.runtime.loop import DecisionRecord, EpisodeEnd, EpisodeResult
+from pipeline.runtime.sim_backend import FrameTruth
+from pipeline.stages.robot_trial import (
     FailureCause,
     PolicyName,
     PolicySpec,
@@ -24,10 +28,6 @@ from pipeline.robot_trial import (
     trial_metrics,
     trial_specs,
 )
-from pipeline.rules.reasoning import SeenInstance, reasoning_text
-from pipeline.rules.report import EpisodeReport
-from pipeline.runtime.loop import DecisionRecord, EpisodeEnd, EpisodeResult
-from pipeline.runtime.sim_backend import FrameTruth
 from schemas.vocab import (
     InstanceClass,
     MotionAction,

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from pipeline.config import LabelParams
-from pipeline.labels import label_episode, sample_frames
+from pipeline.core.labelling import label_episode, sample_frames
 from pipeline.rules.action import labelled_action, motion_action
 from pipeline.rules.lesion_memory import LesionMemory
 from pipeline.rules.opening_shape import OpeningShapeError, episode_opening_shape, step_opening_shape

@@ -13,9 +13,10 @@ import pytest
 
 from pipeline.config import Params, load_params
 from pipeline.phantom.episode import RecordingSpec, simulate_episode
-from pipeline.phantom.sample import recording_specs, write_sample
+from pipeline.phantom.recordings import recording_specs
 from pipeline.rules.motor_command import motor_command
 from pipeline.rules.timeline import ORDER
+from pipeline.stages.sample import write_sample
 from schemas.records import RecordingMetadata
 from schemas.vocab import OPENING_SHAPE_CLASSES, EventType, MotionAction, OpeningShape, Organ, Termination
 

@@ -11,7 +11,8 @@ from typer.testing import CliRunner
 
 from pipeline.cli import app
 from pipeline.config import Params, SplitParams, load_params
-from pipeline.split import SplitError, SplitLeakageError, assign_splits, check_leakage, split
+from pipeline.core.split import SplitError, SplitLeakageError, assign_splits, check_leakage
+from pipeline.stages.split import split
 from schemas.records import Decision, Intrinsics, RecordingMetadata, RecordingSource
 from schemas.split import SplitAssignment, SplitDecision
 from schemas.tables import read_records, write_table, write_table_by_group
@@ -221,7 +222,7 @@ def test_stage_fails_the_build_on_leakage_and_keeps_the_old_output(tmp_path, tab
         moved = Split.TEST if first[0].split is Split.TRAIN else Split.TRAIN
         return write_table_by_group([[first[0].model_copy(update={"split": moved}), *first[1:]], *rest], model, path)
 
-    monkeypatch.setattr("pipeline.split.write_table_by_group", leaky_write)
+    monkeypatch.setattr("pipeline.stages.split.write_table_by_group", leaky_write)
     with pytest.raises(SplitLeakageError, match="recording sim-000-colon: train: sim-000-colon-original"):
         split(recordings_table, decisions_table, tmp_path / "split", params)
     assert (tmp_path / "split/decisions.parquet").read_bytes() == before

@@ -18,7 +18,7 @@ from typing import Any
 import torch
 from safetensors.torch import load_file, save_file
 
-from pipeline.atomic import atomic_path
+from schemas.atomic import atomic_path
 from training.model import ModelSpec, StenoVLA3D
 from training.pointmap_encoder import PointMapEncoder
 

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset
 
-from pipeline.augment import AugmentTransform
+from pipeline.core.augment import AugmentTransform
 from pipeline.rules.point_map_pack import MAP_SHAPE, VIEWS, pack_point_maps
 from schemas.augment import AugmentVariant
 from schemas.dataset import FrameLocation
@@ -25,7 +25,7 @@ from schemas.pointmaps import PointMapIndex
 from schemas.records import Episode
 from schemas.split import SplitDecision
 from schemas.tables import read_records
-from schemas.vocab import Split
+from schemas.vocab import ORIGINAL, Split
 from training.frames import resize
 
 _CLASS_TARGETS = (
@@ -201,7 +201,7 @@ def bench_loader(root: Path, split: Split, batch_size: int, batches: int, worker
     episodes = info["counts"]["episodes"]
     decisions = sum(info["counts"]["decisions"].values())
     augmented_rows = sum(
-        d.variant != "original" for d in read_records(root / "tables" / "decisions.parquet", SplitDecision)
+        d.variant != ORIGINAL for d in read_records(root / "tables" / "decisions.parquet", SplitDecision)
     )
     size = {
         name: sum(p.stat().st_size for p in (root / name).rglob("*") if p.is_file())

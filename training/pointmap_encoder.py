@@ -22,9 +22,9 @@ from safetensors.torch import load_file, save_file
 from torch import Tensor, nn
 from torch.utils.data import DataLoader, Dataset
 
-from pipeline.atomic import atomic_path
 from pipeline.config import PointMapEncoderParams, TrainParams
 from pipeline.rules.point_map_pack import MAP_SHAPE, VIEWS
+from schemas.atomic import atomic_path
 from training.dataset import EndoCausalDataset
 from training.device import resolve_device, seed_everything
 

@@ -26,9 +26,9 @@ from transformers import (
 )
 from transformers.models.qwen2.tokenization_qwen2 import PRETOKENIZE_REGEX
 
-from pipeline.atomic import atomic_path
 from pipeline.config import ArchitectureParams
 from pipeline.rules.output_format import DecisionOutput, format_output
+from schemas.atomic import atomic_path
 from schemas.vocab import OpeningShape, ReconstructionState
 from training.dataset import EndoCausalDataset
 from training.prompting import prompt_text

@@ -28,8 +28,8 @@ from dvclive import Live
 from torch import Tensor
 from torch.utils.data import DataLoader
 
-from pipeline.atomic import sha256_tree
 from pipeline.config import LossWeightParams, TrainParams
+from schemas.atomic import sha256_tree
 from training.checkpoint import load_checkpoint, read_spec, save_checkpoint
 from training.chunks import Chunk, ChunkBuilder, EpochChunks
 from training.dataset import EndoCausalDataset

@@ -11,6 +11,6 @@ was found. ``pipeline.audit.report`` writes the report.
 """
 
 from pipeline.audit.run import AuditResult, audit
-from pipeline.dataset_dir import DatasetDirError as AuditError
+from pipeline.core.dataset_layout import DatasetDirError as AuditError
 
 __all__ = ["AuditError", "AuditResult", "audit"]

@@ -2,14 +2,14 @@
 
 - events: each recording's timeline validated by ``rules.timeline.episode_timeline`` (SPEC §3.5);
 - review: each reviewed instance's proposal exists on its frame, and its IoU and status are
-  what ``annotator.matching`` gives; hulls: ``pipeline.hulls.recording_hulls`` of the instances;
-- labels: each original episode relabelled by ``pipeline.labels.label_episode`` from the
+  what ``annotator.matching`` gives; hulls: ``pipeline.core.hulls.recording_hulls`` of the instances;
+- labels: each original episode relabelled by ``pipeline.core.labelling.label_episode`` from the
   stored hulls, events, command log and opening shapes, compared row by row and field by field;
 - augment: each training recording's variants re-drawn from their seeds
   (``AugmentTransform.draw``) and compared with the stored transforms, and each stored variant
   relabelled from its stored transform (``augmented_inputs``, then ``label_episode``).
 
-Episodes and recordings are audited in parallel by ``pipeline.executor.map_episodes``.
+Episodes and recordings are audited in parallel by ``pipeline.core.executor.map_episodes``.
 """
 
 from __future__ import annotations
@@ -26,23 +26,22 @@ import pyarrow.parquet as pq
 
 from annotator.matching import proposal_iou, review_status
 from pipeline.audit.core import CheckResult, compare_records
-from pipeline.augment import AugmentTransform, augmented_inputs
-from pipeline.augment_stage import train_recordings, variant_id, variant_seed
 from pipeline.config import ExecutorParams, LabelParams, ReviewParams
-from pipeline.dataset_dir import DatasetDir
-from pipeline.executor import map_episodes
-from pipeline.hulls import recording_hulls
-from pipeline.labels import ORIGINAL, episode_id, label_episode, read_episode_inputs
-from pipeline.raw_layout import VIDEO
+from pipeline.core.augment import AugmentTransform, augmented_inputs, train_recordings, variant_id, variant_seed
+from pipeline.core.dataset_layout import DatasetDir
+from pipeline.core.executor import map_episodes
+from pipeline.core.hulls import recording_hulls
+from pipeline.core.labelling import episode_id, label_episode, read_episode_inputs
+from pipeline.core.raw_layout import VIDEO
+from pipeline.core.video import iter_video_frames
 from pipeline.rules.opening_shape import OpeningShapeError
 from pipeline.rules.timeline import TimelineError, episode_timeline
-from pipeline.video import iter_video_frames
 from schemas.audit import AuditCheck, Violation
 from schemas.augment import AugmentVariant
 from schemas.records import Decision, Episode, Event, Hull, InstanceAnnotation, Proposal, RecordingMetadata
 from schemas.split import SplitDecision
 from schemas.tables import read_records
-from schemas.vocab import ReviewStatus
+from schemas.vocab import ORIGINAL, ReviewStatus
 
 _DECISION_FIELDS = tuple(Decision.model_fields)
 _EPISODE_FIELDS = tuple(Episode.model_fields)

@@ -1,6 +1,6 @@
 """Audit of the point maps (SPEC §3.16): which views exist, who estimated them, and every stored map.
 
-The views of each original episode must be those ``pipeline.pointmaps.stage.table_views`` gives
+The views of each original episode must be those ``pipeline.stages.pointmaps.table_views`` gives
 for its decisions, estimated by ``pointmaps.backend`` with the dataset's pointmaps parameters.
 Each file is float16 (n, 4, 112, 112) with one view per index row; in each view M is 0 or 1,
 XYZ are 0 where M is 0, Z is positive where M is 1, the valid fraction is the index's, and the
@@ -18,15 +18,15 @@ import pyarrow.parquet as pq
 
 from pipeline.audit.core import CheckResult, show
 from pipeline.config import AuditParams, ExecutorParams, params_hash
-from pipeline.dataset_dir import DatasetDir
-from pipeline.executor import map_episodes
-from pipeline.labels import ORIGINAL
+from pipeline.core.dataset_layout import DatasetDir
+from pipeline.core.executor import map_episodes
+from pipeline.core.pointmap_views import table_views
 from pipeline.pointmaps import SCALE_PERCENTILE, PointMap
-from pipeline.pointmaps.stage import table_views
 from pipeline.rules.point_map_pack import MAP_SHAPE
 from schemas.audit import AuditCheck, Violation
 from schemas.pointmaps import PointMapIndex
 from schemas.tables import read_records
+from schemas.vocab import ORIGINAL
 
 
 def _violation(table: str, episode: str, field: str, expected: str, found: str, row: str | None = None) -> Violation:

@@ -7,14 +7,14 @@ from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline.atomic import sha256_file
 from pipeline.audit.core import CheckResult, compare_records, show
 from pipeline.config import ExecutorParams
-from pipeline.dataset_dir import DatasetDir
-from pipeline.executor import map_episodes
-from pipeline.ingest import load_commands, load_metadata
-from pipeline.labels import episode_id
-from pipeline.raw_layout import COMMANDS, METADATA, RAW_FILES
+from pipeline.core.dataset_layout import DatasetDir
+from pipeline.core.executor import map_episodes
+from pipeline.core.labelling import episode_id
+from pipeline.core.raw_checks import load_commands, load_metadata
+from pipeline.core.raw_layout import COMMANDS, METADATA, RAW_FILES
+from schemas.atomic import sha256_file
 from schemas.audit import AuditCheck, Violation
 from schemas.records import FrameRecord, ManifestEntry, RecordingMetadata
 from schemas.tables import read_records

@@ -14,8 +14,8 @@ from pathlib import Path
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from pipeline.atomic import atomic_path
 from pipeline.audit.run import AuditResult
+from schemas.atomic import atomic_path
 from schemas.audit import CHECK_DESCRIPTIONS, AuditCheck
 
 REPORT, VIOLATIONS, SUMMARY = "report.html", "violations.json", "summary.json"

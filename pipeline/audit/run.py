@@ -16,7 +16,7 @@ from pipeline.audit.raw import raw_check
 from pipeline.audit.split import split_check
 from pipeline.audit.tables import frames_check, info_check, schema_check
 from pipeline.config import Params
-from pipeline.dataset_dir import open_dataset
+from pipeline.core.dataset_layout import open_dataset
 from schemas.audit import AuditCheck, Violation
 
 _LABEL_INPUTS = ("recordings", "hulls", "events", "frames", "instances", "decisions", "episodes")

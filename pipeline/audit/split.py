@@ -8,8 +8,8 @@ from typing import NamedTuple
 import pyarrow.parquet as pq
 
 from pipeline.audit.core import CheckResult, compare_records
-from pipeline.dataset_dir import DatasetDir
-from pipeline.split import SplitLeakageError, assign_splits, check_leakage
+from pipeline.core.dataset_layout import DatasetDir
+from pipeline.core.split import SplitLeakageError, assign_splits, check_leakage
 from schemas.audit import AuditCheck, Violation
 from schemas.records import RecordingMetadata
 from schemas.split import SplitAssignment

@@ -7,11 +7,11 @@ from collections import defaultdict
 import numpy as np
 import pyarrow.parquet as pq
 
-from pipeline.assemble import dataset_counts, frame_locations
 from pipeline.audit.core import CheckResult, compare_records, show
 from pipeline.config import dataset_params_hash
-from pipeline.dataset_dir import DatasetDir
-from pipeline.labels import episode_id
+from pipeline.core.dataset_layout import DatasetDir
+from pipeline.core.labelling import episode_id
+from pipeline.stages.assemble import dataset_counts, frame_locations
 from schemas.audit import AuditCheck, Violation
 from schemas.dataset import DATASET_TABLES, FrameLocation
 from schemas.records import RecordingMetadata

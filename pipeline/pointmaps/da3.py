@@ -31,9 +31,9 @@ from typing import IO, Any, NamedTuple, Self, cast
 import cv2
 import numpy as np
 
-from pipeline.atomic import sha256_tree
 from pipeline.config import Da3Params, PointMapParams
 from pipeline.pointmaps import DepthView, EstimatorUnavailable, PointMap, point_map
+from schemas.atomic import sha256_tree
 from schemas.records import Intrinsics
 from schemas.vocab import PointMapFrame
 

@@ -25,9 +25,9 @@ import torch
 from transformers import AutoConfig, Sam3VideoModel, Sam3VideoProcessor
 
 from annotator.masks import mask_iou
-from pipeline.atomic import sha256_tree
 from pipeline.config import Sam3Params
 from pipeline.proposers.base import MaskProposal
+from schemas.atomic import sha256_tree
 from schemas.vocab import InstanceClass, ProposerBackend
 
 LINK_IOU = 0.5  # least mask IoU across a chunk boundary for an object to keep its track id

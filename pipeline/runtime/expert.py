@@ -2,8 +2,8 @@
 
 At each decision the expert reads the phantom's true instance masks, outlines and hulls them
 exactly as the annotation path does (:func:`annotator.masks.mask_polygon`, then
-:func:`pipeline.hulls.convex_hulls`), and labels the frame with the same code as the labels
-stage (:func:`pipeline.labels.frame_labels`: target, motion action, safety constraint,
+:func:`pipeline.core.hulls.convex_hulls`), and labels the frame with the same code as the labels
+stage (:func:`pipeline.core.labelling.frame_labels`: target, motion action, safety constraint,
 lesion areas; :func:`pipeline.rules.reasoning.reasoning_text`). Its timeline events are the
 teleoperator's ground-truth milestones (:mod:`pipeline.phantom.progress`), logged as they
 happen; the navigation state and reconstruction command come from that timeline by rules 6
@@ -22,8 +22,8 @@ import numpy as np
 
 from annotator.masks import mask_polygon
 from pipeline.config import Params
-from pipeline.hulls import convex_hulls
-from pipeline.labels import frame_labels
+from pipeline.core.hulls import convex_hulls
+from pipeline.core.labelling import frame_labels
 from pipeline.phantom.progress import (
     WALL_RECOVERY_FRAMES,
     entered,

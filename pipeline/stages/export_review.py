@@ -21,10 +21,10 @@ import cv2
 from annotator.coco import coco_review_task, write_coco
 from annotator.cvat import CvatTag, proposal_review_task, write_cvat_video
 from annotator.labelstudio import LABEL_CONFIG, labelstudio_tasks
-from pipeline.atomic import atomic_path
 from pipeline.config import Params
-from pipeline.raw_layout import VIDEO
-from pipeline.video import iter_video_frames
+from pipeline.core.raw_layout import VIDEO
+from pipeline.core.video import iter_video_frames
+from schemas.atomic import atomic_path
 from schemas.records import FrameRecord, Proposal, RecordingMetadata
 from schemas.tables import read_records
 from schemas.vocab import EventType, InstanceClass, MotionAction, Termination

@@ -32,16 +32,16 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from pipeline.atomic import atomic_path
-from pipeline.augment import AugmentTransform
 from pipeline.config import LeRobotParams
+from pipeline.core.augment import AugmentTransform
 from pipeline.rules.motor_command import motor_command
 from pipeline.rules.output_format import DecisionOutput, format_output
+from schemas.atomic import atomic_path
 from schemas.augment import AugmentVariant
 from schemas.dataset import FrameLocation
 from schemas.split import SplitDecision
 from schemas.tables import read_records
-from schemas.vocab import ReconstructionState, Split
+from schemas.vocab import ORIGINAL, ReconstructionState, Split
 
 CODEBASE_VERSION = "v3.0"
 VIDEO_KEY = "observation.images.endoscope"
@@ -65,7 +65,7 @@ class _Episode:
 
 def _episodes(root: Path, include_augmented: bool) -> list[_Episode]:
     decisions = read_records(root / "tables" / "decisions.parquet", SplitDecision)
-    frames = [d for d in decisions if not d.is_transition and (include_augmented or d.variant == "original")]
+    frames = [d for d in decisions if not d.is_transition and (include_augmented or d.variant == ORIGINAL)]
     order = {s: i for i, s in enumerate(Split)}
     frames.sort(key=lambda d: (order[d.split], d.episode_id, d.frame_index))
     return [

@@ -35,23 +35,21 @@ import numpy as np
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from pipeline.atomic import atomic_path
 from pipeline.config import Params, dataset_params, dataset_params_hash
-from pipeline.executor import map_episodes
-from pipeline.raw_layout import VIDEO
+from pipeline.core.executor import map_episodes
+from pipeline.core.raw_layout import VIDEO
+from pipeline.core.split import check_leakage
+from pipeline.core.video import iter_video_frames
 from pipeline.rules.point_map_pack import MAP_SHAPE, VIEWS
-from pipeline.split import check_leakage
-from pipeline.video import iter_video_frames
 from schemas.arrow import arrow_schema
+from schemas.atomic import atomic_path
 from schemas.augment import AugmentVariant
 from schemas.dataset import DATASET_TABLES, FrameLocation
 from schemas.pointmaps import PointMapIndex
 from schemas.records import Decision, Episode, Record, RecordingMetadata
 from schemas.split import SplitAssignment, SplitDecision
 from schemas.tables import read_records, write_table, write_table_by_group
-from schemas.vocab import MotionAction, NavigationState, Split
-
-ORIGINAL = "original"
+from schemas.vocab import ORIGINAL, MotionAction, NavigationState, Split
 
 
 class AssembleError(ValueError):

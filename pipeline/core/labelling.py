@@ -1,22 +1,21 @@
-"""Labels stage (SPEC §3.5-3.13): per-decision labels and per-episode report targets.
+"""Labelling of one episode (SPEC §3.5-3.13): per-decision labels and the report targets.
 
 For each episode, decisions are every ``labels.stride``-th frame from the usable-view
 boundary on (step k on 0-based frame stride*(k-1)), plus a transition sample on every
 timeline event frame off the stride. Each label at a sample uses only the hulls and
 events at or before its frame: the lesion memory and the executed reconstruction state
 advance with the stride decisions, and transition samples read them without advancing.
-Episodes are labelled independently, streamed one at a time per worker.
+Used by the labels and augment stages, the audit, provenance and the runtime's expert.
 """
 
 from __future__ import annotations
 
 from collections import defaultdict
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline.config import LabelParams, Params, params_hash
-from pipeline.executor import map_episodes
+from pipeline.config import LabelParams, params_hash
 from pipeline.rules import RULE_VERSION
 from pipeline.rules.action import labelled_action
 from pipeline.rules.lesion_memory import LesionMemory
@@ -26,8 +25,9 @@ from pipeline.rules.reconstruction import executed_state, reconstruction_action
 from pipeline.rules.safety import safety_constraint
 from pipeline.rules.timeline import ORDER, Timeline, episode_timeline, navigation_state, recovery_at
 from schemas.records import Decision, Episode, Event, FrameRecord, Hull, InstanceAnnotation, RecordingMetadata
-from schemas.tables import read_records, write_table, write_table_by_group
+from schemas.tables import read_records
 from schemas.vocab import (
+    ORIGINAL,
     InstanceClass,
     LesionClass,
     MotionAction,
@@ -37,8 +37,6 @@ from schemas.vocab import (
     SafetyConstraint,
     TargetSource,
 )
-
-ORIGINAL = "original"
 
 
 @dataclass(frozen=True)
@@ -213,13 +211,6 @@ def label_episode(
     return decisions, episode
 
 
-@dataclass(frozen=True)
-class _Job:
-    metadata: RecordingMetadata
-    hulls: Path
-    review_dir: Path
-    ingest_dir: Path
-    params: LabelParams
 
 
 def read_episode_inputs(metadata: RecordingMetadata, hulls: Path, review_dir: Path, ingest_dir: Path) -> EpisodeInputs:
@@ -237,32 +228,3 @@ def read_episode_inputs(metadata: RecordingMetadata, hulls: Path, review_dir: Pa
         read_records(ingest_dir / "frames.parquet", FrameRecord, where),
         stenosis,
     )
-
-
-def _label_job(job: _Job) -> tuple[list[Decision], Episode]:
-    return label_episode(read_episode_inputs(job.metadata, job.hulls, job.review_dir, job.ingest_dir), job.params)
-
-
-def _decisions(batches: Iterator[tuple[list[Decision], Episode]], episodes: list[Episode]) -> Iterator[list[Decision]]:
-    for decisions, episode in batches:
-        episodes.append(episode)
-        yield decisions
-
-
-def label(hulls: Path, review_dir: Path, ingest_dir: Path, out_dir: Path, params: Params) -> tuple[int, int]:
-    """Decisions and episodes tables for every recording; returns (episodes, decisions).
-
-    Episodes are labelled in parallel and written one at a time, in recording order, so
-    memory holds a few episodes, not the dataset.
-    """
-    recordings = sorted(  # in episode order: the decisions table is written episode by episode
-        read_records(ingest_dir / "recordings.parquet", RecordingMetadata), key=lambda m: episode_id(m.recording_id)
-    )
-
-    jobs = [_Job(m, hulls, review_dir, ingest_dir, params.labels) for m in recordings]
-    episodes: list[Episode] = []
-    out_dir.mkdir(parents=True, exist_ok=True)
-    batches = _decisions(map_episodes(_label_job, jobs, params.executor, desc="labels"), episodes)
-    write_table_by_group(batches, Decision, out_dir / "decisions.parquet")
-    write_table(episodes, Episode, out_dir / "episodes.parquet")
-    return len(episodes), sum(e.n_steps for e in episodes)

@@ -169,8 +169,8 @@ def generate(out: Path, episodes: int, frames: int, width: int, height: int, see
 
 def bench_labels(params: Params, out: Path, episodes: int, frames: int) -> list[str]:
     """Generate the set, then time the hulls and labels stages on it; report lines."""
-    from pipeline.hulls import hulls
-    from pipeline.labels import label
+    from pipeline.stages.hulls import hulls
+    from pipeline.stages.labels import label
 
     start = time.perf_counter()
     data = generate(out, episodes, frames, params.sample.width, params.sample.height, params.seed)

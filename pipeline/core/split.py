@@ -1,4 +1,4 @@
-"""Split stage (SPEC §3.14): every recording, and everything derived from it, in one split.
+"""Split assignment (SPEC §3.14): every recording, and everything derived from it, in one split.
 
 Splits are assigned by original recording, stratified by organ and deterministic from the
 seed: each organ's recording ids, sorted, are permuted by
@@ -10,25 +10,14 @@ variants keep their recording's id, so they inherit its split.
 from __future__ import annotations
 
 import math
-from collections import Counter, defaultdict
-from collections.abc import Iterable, Iterator, Mapping
-from dataclasses import dataclass
+from collections import defaultdict
+from collections.abc import Iterable, Mapping
 from fractions import Fraction
-from pathlib import Path
-from typing import TypeVar
 
 import numpy as np
-import pyarrow.compute as pc
-import pyarrow.parquet as pq
 
-from pipeline.atomic import atomic_path
-from pipeline.config import Params
-from schemas.records import Decision, Record, RecordingMetadata
-from schemas.split import SplitAssignment, SplitDecision
-from schemas.tables import read_records, write_table, write_table_by_group
+from schemas.split import SplitDecision
 from schemas.vocab import Organ, Split
-
-R = TypeVar("R", bound=Record)
 
 DEFAULT_FRACTIONS: Mapping[Split, float] = {Split.TRAIN: 0.8, Split.VAL: 0.1, Split.TEST: 0.1}
 
@@ -120,56 +109,10 @@ def check_leakage(rows: Iterable[SplitDecision]) -> None:
         raise SplitLeakageError(f"{len(leaks)} recording(s) in more than one split:\n" + "\n".join(leaks))
 
 
-@dataclass(frozen=True)
-class SplitSummary:
-    """Recordings and decisions per split, as the CLI prints them."""
-
-    recordings: Mapping[Split, int]
-    decisions: Mapping[Split, int]
-    out_dir: Path
-
-    def __str__(self) -> str:
-        parts = (f"{s} {self.recordings[s]} recordings / {self.decisions[s]} decisions" for s in Split)
-        return f"split: {', '.join(parts)} -> {self.out_dir}"
 
 
-def split(recordings_table: Path, decisions_table: Path, out_dir: Path, params: Params) -> SplitSummary:
-    """Write ``assignments.parquet`` and ``decisions.parquet`` (every decision with its split)
-    to ``out_dir``, replaced atomically, and fail on leakage in what was written.
-
-    Decisions are read, written and read back one episode at a time, so memory holds one
-    episode's decisions, not the table.
-    """
-    recordings = read_records(recordings_table, RecordingMetadata)
-    organs = {m.recording_id: m.organ for m in recordings}
-    fractions = {s: getattr(params.split, s.value) for s in Split}
-    splits = assign_splits(organs, params.split.seed, fractions)
-    keys = pq.read_table(decisions_table, columns=["episode_id", "recording_id"])
-    unknown = sorted(set(pc.unique(keys["recording_id"]).to_pylist()) - set(splits))
-    if unknown:
-        raise SplitError(f"{decisions_table}: decisions of recordings not in {recordings_table}: {', '.join(unknown)}")
-    episodes = sorted(pc.unique(keys["episode_id"]).to_pylist())
-    decisions: Counter[Split] = Counter()
-
-    def with_split() -> Iterator[list[SplitDecision]]:
-        for rows in _by_episode(decisions_table, Decision, episodes):
-            split_rows = [SplitDecision(**row.model_dump(), split=splits[row.recording_id]) for row in rows]
-            decisions.update(row.split for row in split_rows)
-            yield split_rows
-
-    with atomic_path(out_dir) as tmp:
-        tmp.mkdir()
-        assignments = [SplitAssignment(recording_id=r, organ=organs[r], split=s) for r, s in splits.items()]
-        write_table(assignments, SplitAssignment, tmp / "assignments.parquet")
-        write_table_by_group(with_split(), SplitDecision, tmp / "decisions.parquet")
-        written = _by_episode(tmp / "decisions.parquet", SplitDecision, episodes)
-        check_leakage(row for rows in written for row in rows)
-    return SplitSummary(Counter(splits.values()), decisions, out_dir)
 
 
-def _by_episode(path: Path, model: type[R], episodes: Iterable[str]) -> Iterator[list[R]]:
-    for episode in episodes:
-        yield read_records(path, model, {"episode_id": episode})
 
 
 def _shares(fractions: Mapping[Split, float]) -> dict[Split, Fraction]:

@@ -15,67 +15,31 @@ Ground truth is kept apart from the raw data: it exists only for validation.
 
 from __future__ import annotations
 
-import csv
 import json
 from pathlib import Path
 
-import cv2
 import numpy as np
 import pandas as pd
 
 from annotator.cvat import write_cvat_video
-from pipeline.atomic import atomic_path
 from pipeline.config import Params
-from pipeline.executor import map_episodes
+from pipeline.core.executor import map_episodes
+from pipeline.core.raw_layout import COMMANDS, METADATA, VIDEO, write_command_log
+from pipeline.core.video import write_video
 from pipeline.phantom.annotate import reviewed_task
 from pipeline.phantom.episode import RecordingSpec, SimulatedEpisode, simulate_episode
+from pipeline.phantom.recordings import recording_specs
 from pipeline.phantom.render import instance_table
-from pipeline.raw_layout import COMMAND_COLUMNS, COMMANDS, METADATA, VIDEO
-from pipeline.rules.motor_command import motor_command
+from schemas.atomic import atomic_path
 from schemas.records import Intrinsics, RecordingMetadata, RecordingSource
-from schemas.vocab import OPENING_SHAPE_CLASSES, MotionAction, Organ
 
 DEVICE = "phantom-simulator"
-VIDEO_FOURCC = "mp4v"
 
 
-def recording_specs(params: Params) -> list[RecordingSpec]:
-    """The sample's recordings: organs alternate, opening shapes cycle through all five."""
-    specs = []
-    for i in range(params.sample.recordings):
-        organ = (Organ.ESOPHAGUS, Organ.COLON)[i % 2]
-        rng = np.random.default_rng([params.seed, i])
-        specs.append(
-            RecordingSpec(
-                recording_id=f"sim-{i:03d}-{organ.value}",
-                organ=organ,
-                opening_shape=OPENING_SHAPE_CLASSES[i % len(OPENING_SHAPE_CLASSES)],
-                n_polyps=int(rng.integers(0, params.phantom.max_polyps + 1)),
-                n_ulcers=int(rng.integers(0, params.phantom.max_ulcers + 1)),
-                seed=int(rng.integers(0, 2**31 - 1)),
-            )
-        )
-    return specs
 
 
-def write_video(frames_rgb: np.ndarray, fps: int, path: Path) -> None:
-    """Encode RGB frames as an mp4 (OpenCV's FFmpeg backend, 'mp4v')."""
-    t, h, w, _ = frames_rgb.shape
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*VIDEO_FOURCC), fps, (w, h))
-    if not writer.isOpened():
-        raise RuntimeError(f"{path}: OpenCV cannot open an mp4 writer")
-    for frame in frames_rgb:
-        writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
-    writer.release()
 
 
-def write_command_log(actions: list[MotionAction], fps: int, path: Path) -> None:
-    """The per-frame command log: each frame's action and its canonical motor vector."""
-    with open(path, "w", newline="") as handle:
-        out = csv.writer(handle, lineterminator="\n")
-        out.writerow(COMMAND_COLUMNS)
-        for frame, action in enumerate(actions):
-            out.writerow([frame, f"{frame / fps:.3f}", action.value, *motor_command(action)])
 
 
 def _write_recording(episode: SimulatedEpisode, params: Params, raw: Path, annotations: Path, truth: Path) -> None:

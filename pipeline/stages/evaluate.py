@@ -29,17 +29,15 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from pipeline.atomic import atomic_path
 from pipeline.rules.output_format import ParsedOutput, normalised, parse_output
 from pipeline.rules.point_map_pack import pack_point_maps
 from pipeline.rules.reconstruction import executed_state
 from pipeline.rules.report import EpisodeReport
 from pipeline.runtime.policy import Observation, Policy
+from schemas.atomic import atomic_path
 from schemas.split import SplitDecision
-from schemas.vocab import NavigationState, ReconstructionState, Split
+from schemas.vocab import ORIGINAL, NavigationState, ReconstructionState, Split
 from training.dataset import EndoCausalDataset
-
-ORIGINAL = "original"  # the recorded episodes; augmented variants are training-only
 
 
 @dataclass(frozen=True)

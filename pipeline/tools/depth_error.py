@@ -36,9 +36,9 @@ import cv2
 import numpy as np
 
 from pipeline.config import PointMapParams
+from pipeline.core.raw_layout import METADATA, VIDEO
+from pipeline.core.video import iter_video_frames
 from pipeline.pointmaps import DepthEstimator, EstimatorUnavailable, load_estimator
-from pipeline.raw_layout import METADATA, VIDEO
-from pipeline.video import iter_video_frames
 from schemas.records import Intrinsics, RecordingMetadata
 
 SIMULATOR = "simulator"

@@ -3,7 +3,7 @@
 Each recording the split assigns to ``train`` gets ``augment.variants`` variants aug-1 ..
 aug-n, each drawn from a seed derived from (augment.seed, recording, variant index); no
 validation or test recording is touched. A variant's hulls and teleop commands are
-transformed (pipeline/augment.py) and the labels stage's ``label_episode`` re-derives every
+transformed (pipeline/core/augment.py) and the ``label_episode`` of pipeline/core/labelling.py re-derives every
 label from them, with geometry unavailable. The stage writes ``variants.parquet`` (each
 variant's drawn parameters: its pixels re-render exactly from them), ``decisions.parquet``
 (episode by episode, in episode order), ``episodes.parquet`` and, with
@@ -14,45 +14,26 @@ same frames on the fly with ``AugmentTransform.image``.
 
 from __future__ import annotations
 
-import hashlib
-import itertools
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
-from pipeline.atomic import atomic_path
-from pipeline.augment import AugmentTransform, augmented_inputs
 from pipeline.config import LabelParams, Params
-from pipeline.executor import map_episodes
-from pipeline.labels import episode_id, label_episode, read_episode_inputs
-from pipeline.raw_layout import VIDEO
-from pipeline.video import iter_video_frames
+from pipeline.core.augment import (
+    AugmentError,
+    AugmentTransform,
+    augmented_inputs,
+    train_recordings,
+    variant_id,
+    variant_seed,
+    write_frames,
+)
+from pipeline.core.executor import map_episodes
+from pipeline.core.labelling import episode_id, label_episode, read_episode_inputs
+from pipeline.core.raw_layout import VIDEO
 from schemas.augment import AugmentVariant
 from schemas.records import Decision, Episode, RecordingMetadata
-from schemas.split import SplitAssignment
 from schemas.tables import read_records, write_table, write_table_by_group
-from schemas.vocab import Split
-
-
-class AugmentError(ValueError):
-    """The stage's inputs disagree (e.g. a training recording that was never ingested)."""
-
-
-def variant_id(index: int) -> str:
-    return f"aug-{index}"
-
-
-def variant_seed(seed: int, recording_id: str, index: int) -> int:
-    """A 63-bit seed for one variant from the stage seed, the recording and the variant index."""
-    digest = hashlib.sha256(f"{seed}/{recording_id}/{index}".encode()).digest()
-    return int.from_bytes(digest[:8], "big") >> 1
-
-
-def train_recordings(assignments: Path) -> list[str]:
-    """The recordings the split assigns to train, sorted."""
-    return sorted(a.recording_id for a in read_records(assignments, SplitAssignment) if a.split is Split.TRAIN)
 
 
 @dataclass(frozen=True)
@@ -83,22 +64,6 @@ def _augment_job(job: _Job) -> tuple[AugmentVariant, list[Decision], Episode]:
     return transform.record(job.metadata.recording_id, frames_path), decisions, episode
 
 
-def write_frames(video: Path, transform: AugmentTransform, frames: Sequence[int], path: Path) -> None:
-    """Render ``frames`` (increasing 0-based indices) of ``video`` into one .npy, uint8 (n, H, W, 3), streamed."""
-    slot = {frame: i for i, frame in enumerate(frames)}
-    with atomic_path(path) as tmp:
-        out = np.lib.format.open_memmap(
-            tmp, mode="w+", dtype=np.uint8, shape=(len(frames), transform.height, transform.width, 3)
-        )
-        written = 0
-        for index, rgb in enumerate(itertools.islice(iter_video_frames(video), frames[-1] + 1 if frames else 0)):
-            if index in slot:
-                out[slot[index]] = transform.image(rgb)
-                written += 1
-        if written < len(frames):
-            raise AugmentError(f"{video}: the video ends before frame {frames[written]}")
-        out.flush()
-        del out
 
 
 def _collect(

@@ -19,17 +19,18 @@ from typing import Any
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from pipeline.atomic import sha256_file
-from pipeline.augment import AugmentTransform, augmented_inputs
 from pipeline.config import params_hash
-from pipeline.dataset_dir import DatasetDir
-from pipeline.labels import ORIGINAL, read_episode_inputs
+from pipeline.core.augment import AugmentTransform, augmented_inputs
+from pipeline.core.dataset_layout import DatasetDir
+from pipeline.core.labelling import read_episode_inputs
 from pipeline.rules.point_map_pack import sampled_indices
+from schemas.atomic import sha256_file
 from schemas.augment import AugmentVariant
 from schemas.pointmaps import PointMapIndex
 from schemas.records import Event, Hull, InstanceAnnotation, ManifestEntry, Proposal, RecordingMetadata
 from schemas.split import SplitDecision
 from schemas.tables import read_records
+from schemas.vocab import ORIGINAL
 
 _DECISION_KEYS = ("episode_id", "recording_id", "variant", "split", "step", "frame_index", "is_transition")
 _PROVENANCE_FIELDS = ("rule_version", "params_hash", "source_annotation_ids")

@@ -19,8 +19,8 @@ from annotator.cvat_import import read_cvat
 from annotator.labelstudio import read_labelstudio_export
 from annotator.matching import review_annotations
 from annotator.review import ImportFailed, ImportProblem, ImportResult, ReviewedEvent
-from pipeline.atomic import atomic_path
 from pipeline.config import Params, ReviewParams
+from schemas.atomic import atomic_path
 from schemas.records import Event, InstanceAnnotation, Proposal, RecordingMetadata
 from schemas.tables import read_records, write_table
 

@@ -15,8 +15,11 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import hashlib
+import itertools
 import math
 from collections.abc import Sequence
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -24,12 +27,16 @@ import shapely
 from numpy.typing import ArrayLike
 
 from pipeline.config import AugmentParams
-from pipeline.labels import EpisodeInputs, episode_id
+from pipeline.core.labelling import EpisodeInputs, episode_id
+from pipeline.core.video import iter_video_frames
 from pipeline.rules.action import motion_action
 from pipeline.rules.motor_command import motor_command
+from schemas.atomic import atomic_path
 from schemas.augment import AugmentVariant
 from schemas.records import Hull
-from schemas.vocab import MotionAction
+from schemas.split import SplitAssignment
+from schemas.tables import read_records
+from schemas.vocab import MotionAction, Split
 
 _GREY = np.array([0.299, 0.587, 0.114], np.float32)  # ITU-R 601 luma, as torchvision
 _SECTOR = math.sin(math.pi / 8)  # tau for a unit vector: the action rule then picks the nearest of 8 directions
@@ -206,3 +213,42 @@ def augmented_inputs(inputs: EpisodeInputs, transform: AugmentTransform) -> Epis
     }
     commands = [c.model_copy(update=updates[c.action]) for c in inputs.commands]
     return dataclasses.replace(inputs, hulls=transform.hulls(inputs.hulls), commands=commands)
+
+
+def variant_id(index: int) -> str:
+    return f"aug-{index}"
+
+
+def variant_seed(seed: int, recording_id: str, index: int) -> int:
+    """A 63-bit seed for one variant from the stage seed, the recording and the variant index."""
+    digest = hashlib.sha256(f"{seed}/{recording_id}/{index}".encode()).digest()
+    return int.from_bytes(digest[:8], "big") >> 1
+
+
+def train_recordings(assignments: Path) -> list[str]:
+    """The recordings the split assigns to train, sorted."""
+    return sorted(a.recording_id for a in read_records(assignments, SplitAssignment) if a.split is Split.TRAIN)
+
+
+def write_frames(video: Path, transform: AugmentTransform, frames: Sequence[int], path: Path) -> None:
+    """Render ``frames`` (increasing 0-based indices) of ``video`` into one .npy, uint8 (n, H, W, 3), streamed."""
+    slot = {frame: i for i, frame in enumerate(frames)}
+    with atomic_path(path) as tmp:
+        out = np.lib.format.open_memmap(
+            tmp, mode="w+", dtype=np.uint8, shape=(len(frames), transform.height, transform.width, 3)
+        )
+        written = 0
+        for index, rgb in enumerate(itertools.islice(iter_video_frames(video), frames[-1] + 1 if frames else 0)):
+            if index in slot:
+                out[slot[index]] = transform.image(rgb)
+                written += 1
+        if written < len(frames):
+            raise AugmentError(f"{video}: the video ends before frame {frames[written]}")
+        out.flush()
+        del out
+
+
+
+class AugmentError(ValueError):
+    """The stage's inputs disagree (e.g. a training recording that was never ingested)."""
+

@@ -17,54 +17,28 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.compute as pc
 
-from pipeline.atomic import atomic_path
 from pipeline.config import Params, PointMapParams, params_hash
-from pipeline.executor import map_episodes
+from pipeline.core.executor import map_episodes
+from pipeline.core.pointmap_views import EpisodeViews, active_views
+from pipeline.core.raw_layout import VIDEO
+from pipeline.core.video import iter_video_frames
 from pipeline.pointmaps import MAP_SIZE, DepthEstimator, PointMap, load_estimator, view_point_maps
-from pipeline.raw_layout import VIDEO
-from pipeline.video import iter_video_frames
+from schemas.atomic import atomic_path
 from schemas.pointmaps import PointMapIndex
-from schemas.records import Decision, Intrinsics, RecordingMetadata
-from schemas.tables import read_records, read_table, write_table
-from schemas.vocab import ReconstructionState
+from schemas.records import Intrinsics, RecordingMetadata
+from schemas.tables import read_records, write_table
 
-ORIGINAL = "original"
 INDEX = "index.parquet"
 
 
-@dataclass(frozen=True)
-class EpisodeViews:
-    """The frames of one episode that get point maps."""
-
-    episode_id: str
-    recording_id: str
-    frames: tuple[int, ...]
 
 
-def active_views(decisions: Path, stride: int) -> list[EpisodeViews]:
-    """Every original episode with its reconstruction-active frames, sorted by episode."""
-    return table_views(read_table(decisions, Decision, where={"variant": ORIGINAL}), stride)
 
 
-def table_views(table: pa.Table, stride: int) -> list[EpisodeViews]:
-    """``active_views`` of a table of original decisions (episode_id, recording_id, frame_index and
-    reconstruction_state columns), e.g. the assembled dataset's, which the audit checks against."""
-    episodes = dict(zip(table.column("episode_id").to_pylist(), table.column("recording_id").to_pylist()))
-    on = table.filter(pc.equal(table.column("reconstruction_state"), ReconstructionState.ON.value))
-    spans = on.group_by("episode_id").aggregate([("frame_index", "min"), ("frame_index", "max")])
-    first = dict(zip(spans.column("episode_id").to_pylist(), spans.column("frame_index_min").to_pylist()))
-    last = dict(zip(spans.column("episode_id").to_pylist(), spans.column("frame_index_max").to_pylist()))
-    return [
-        EpisodeViews(e, episodes[e], tuple(range(first[e], last[e] + 1, stride)) if e in first else ())
-        for e in sorted(episodes)
-    ]
 
 
 def pointmaps(decisions_table: Path, ingest_dir: Path, raw_root: Path, out_dir: Path, params: Params) -> int:

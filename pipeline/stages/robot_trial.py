@@ -46,13 +46,12 @@ from typing import Any
 import cv2
 import numpy as np
 
-from pipeline.atomic import atomic_path
 from pipeline.config import Params
-from pipeline.executor import map_episodes
+from pipeline.core.executor import map_episodes
+from pipeline.core.video import VIDEO_FOURCC
 from pipeline.phantom.anatomy import Anatomy
 from pipeline.phantom.episode import RecordingSpec, phantom_simulator
 from pipeline.phantom.render import STENOSIS, instance_table
-from pipeline.phantom.sample import VIDEO_FOURCC
 from pipeline.pointmaps import load_estimator
 from pipeline.rules.reasoning import named_instances
 from pipeline.rules.report import EpisodeReport
@@ -60,6 +59,7 @@ from pipeline.runtime.geometry_worker import GeometryWorker
 from pipeline.runtime.loop import DecisionRecord, EpisodeEnd, EpisodeResult, LoopSettings, run_episode
 from pipeline.runtime.policy import Policy
 from pipeline.runtime.sim_backend import FrameTruth, SimActuator, SimCamera
+from schemas.atomic import atomic_path
 from schemas.records import Intrinsics
 from schemas.vocab import OPENING_SHAPE_CLASSES, InstanceClass, NavigationState, Organ
 

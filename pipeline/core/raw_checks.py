@@ -1,16 +1,13 @@
-"""Ingest stage (SPEC §3.1): validate raw recordings, checksum them, write the ingest tables.
+"""Checks of one raw recording (SPEC §3.1): layout, metadata schema, video, command log, hashes.
 
 A recording is a directory ``RAW_ROOT/<recording_id>/`` holding ``video.mp4``,
 ``commands.csv`` (one teleoperation command per frame) and ``metadata.json`` (a
-``RecordingMetadata``). Every recording is checked in parallel; if any is broken, all
-problems are raised together and nothing is written. Otherwise ``manifest.parquet``,
-``recordings.parquet`` and ``frames.parquet`` replace the output directory in one rename.
+``RecordingMetadata``). Used by the ingest stage and by the audit's raw-file checks.
 """
 
 from __future__ import annotations
 
 import csv
-import functools
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,13 +16,10 @@ import cv2
 from pydantic import ValidationError
 from pydantic_core import ErrorDetails
 
-from pipeline.atomic import atomic_path, sha256_file
-from pipeline.config import Params
-from pipeline.executor import map_episodes
-from pipeline.raw_layout import COMMAND_COLUMNS, COMMANDS, METADATA, RAW_FILES, VIDEO
+from pipeline.core.raw_layout import COMMAND_COLUMNS, COMMANDS, METADATA, RAW_FILES, VIDEO
 from pipeline.rules.motor_command import motor_command
+from schemas.atomic import sha256_file
 from schemas.records import FrameRecord, ManifestEntry, RecordingMetadata
-from schemas.tables import write_table
 
 _MAX_ROW_PROBLEMS = 5
 _FPS_TOLERANCE = 1e-3
@@ -61,38 +55,8 @@ class VideoProbe:
     odd_size_frame: tuple[int, tuple[int, int]] | None = None  # first frame of another size
 
 
-@dataclass(frozen=True)
-class IngestSummary:
-    recordings: int
-    frames: int
-    bytes_hashed: int
-    out_dir: Path
-
-    def __str__(self) -> str:
-        return (
-            f"ingested {self.recordings} recordings, {self.frames} frames, "
-            f"{self.bytes_hashed} bytes hashed -> {self.out_dir}"
-        )
 
 
-def ingest(raw_root: str | Path, out_dir: str | Path, params: Params) -> IngestSummary:
-    """Validate every recording under ``raw_root``; write the three tables to ``out_dir`` atomically."""
-    raw_root, out_dir = Path(raw_root), Path(out_dir)
-    directories = discover_recordings(raw_root)
-    check = functools.partial(check_recording, expected_fps=params.ingest.fps)
-    checks = list(map_episodes(check, directories, params.executor, desc="ingest"))
-    problems = [problem for result in checks for problem in result.problems]
-    if problems:
-        broken = sum(bool(result.problems) for result in checks)
-        raise IngestError(f"{broken} of {len(checks)} recordings are invalid:\n" + "\n".join(problems))
-    manifest = [entry for result in checks for entry in result.manifest]
-    frames = [frame for result in checks for frame in result.frames]
-    with atomic_path(out_dir) as tmp:
-        tmp.mkdir()
-        write_table(manifest, ManifestEntry, tmp / "manifest.parquet")
-        write_table([result.metadata for result in checks], RecordingMetadata, tmp / "recordings.parquet")
-        write_table(frames, FrameRecord, tmp / "frames.parquet")
-    return IngestSummary(len(checks), len(frames), sum(entry.size_bytes for entry in manifest), out_dir)
 
 
 def discover_recordings(raw_root: Path) -> list[Path]:

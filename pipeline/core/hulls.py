@@ -1,29 +1,22 @@
-"""Convex-hull stage (SPEC §3.4): every reviewed instance polygon becomes a convex hull.
+"""Convex hulls (SPEC §3.4): every reviewed instance polygon becomes a convex hull.
 
 The geometry is computed with shapely's array functions over a whole batch of polygons at
 once. Deleted instances (proposals the reviewer rejected) get no hull; a hull with zero
-area (collinear or repeated points) is dropped and reported by annotation id. The stage
-reads the review stage's instances one recording at a time, in parallel over recordings.
+area (collinear or repeated points) is dropped and reported by annotation id.
 """
 
 from __future__ import annotations
 
-import functools
 import itertools
-from collections import Counter
-from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pyarrow.compute as pc
-import pyarrow.parquet as pq
 import shapely
 
-from pipeline.config import Params
-from pipeline.executor import map_episodes
 from schemas.records import Hull, InstanceAnnotation
-from schemas.tables import read_records, write_table_by_group
+from schemas.tables import read_records
 from schemas.vocab import ReviewStatus
 
 
@@ -98,40 +91,3 @@ def recording_hulls(instances_table: Path, recording_id: str) -> RecordingHulls:
         deleted=len(annotations) - len(reviewed),
         degenerate=[a.annotation_id for a in reviewed if a.annotation_id not in with_hull],
     )
-
-
-@dataclass
-class HullsSummary:
-    """What the stage wrote and what it dropped."""
-
-    recordings: int = 0
-    per_class: Counter[str] = field(default_factory=Counter)
-    deleted: int = 0
-    degenerate: list[str] = field(default_factory=list)
-
-    def __str__(self) -> str:
-        classes = ", ".join(f"{name} {n}" for name, n in sorted(self.per_class.items()))
-        dropped = f": {', '.join(self.degenerate)}" if self.degenerate else ""
-        return (
-            f"hulls: {self.recordings} recordings, {self.per_class.total()} hulls ({classes}), "
-            f"{self.deleted} deleted instance(s) skipped, {len(self.degenerate)} degenerate dropped{dropped}"
-        )
-
-
-def hulls(instances_table: Path, out: Path, params: Params) -> HullsSummary:
-    """Write the convex hull of every reviewed instance in ``instances_table`` to ``out``."""
-    ids = pq.read_table(instances_table, columns=["recording_id"]).column("recording_id")
-    recordings = sorted(pc.unique(ids).to_pylist())
-    summary = HullsSummary(recordings=len(recordings))
-    results = map_episodes(functools.partial(recording_hulls, instances_table), recordings, params.executor, "hulls")
-    write_table_by_group(_collect(results, summary), Hull, out)
-    return summary
-
-
-def _collect(results: Iterable[RecordingHulls], summary: HullsSummary) -> Iterator[list[Hull]]:
-    """Each recording's hulls in turn (one recording in memory), tallied into ``summary``."""
-    for result in results:
-        summary.per_class.update(h.instance_class.value for h in result.hulls)
-        summary.deleted += result.deleted
-        summary.degenerate += result.degenerate
-        yield result.hulls

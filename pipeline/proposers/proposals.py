@@ -1,25 +1,19 @@
-"""Propose stage (SPEC §3.2): machine mask proposals for every recording.
+"""Proposal records of one recording: the configured proposer run over its video, masks as COCO RLE.
 
-The backend (``propose.backend``) is SAM 3 from a local checkpoint or the embedded
-classical proposer; each proposal keeps its mask as COCO RLE and the provenance of the
-model that made it (backend, model id, checkpoint sha256, prompt, params hash).
+Each proposal keeps the provenance of the model that made it (backend, model id,
+checkpoint sha256, prompt, params hash).
 """
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 from annotator.masks import encode_coco_rle, mask_bbox
-from pipeline.config import Params, ProposeParams, params_hash
-from pipeline.executor import map_episodes
+from pipeline.config import ProposeParams, params_hash
+from pipeline.core.video import iter_video_frames
 from pipeline.proposers.base import MaskProposal, Proposer
-from pipeline.raw_layout import VIDEO
-from pipeline.video import iter_video_frames
 from schemas.records import Proposal, RecordingMetadata
-from schemas.tables import read_records, write_table
 from schemas.vocab import ProposerBackend
 
 
@@ -79,29 +73,3 @@ def recording_proposals(
                 metadata.recording_id, p, proposer.backend, proposer.model_id, digest, proposer.checkpoint_sha256
             )
 
-
-@dataclass(frozen=True)
-class _Job:
-    metadata: RecordingMetadata
-    video: Path
-    params: ProposeParams
-
-
-@functools.lru_cache(maxsize=1)
-def _worker_proposer(params_json: str) -> Proposer:
-    """One proposer per worker process: a model is loaded and hashed once, not per recording."""
-    return make_proposer(ProposeParams.model_validate_json(params_json))
-
-
-def _propose_job(job: _Job) -> list[Proposal]:
-    proposer = _worker_proposer(job.params.model_dump_json())
-    return list(recording_proposals(proposer, job.metadata, job.video, job.params))
-
-
-def propose(recordings_table: Path, raw_root: Path, out: Path, params: Params) -> int:
-    """Proposals for every ingested recording, one worker process per recording at a time."""
-    recordings = read_records(recordings_table, RecordingMetadata)
-    jobs = [_Job(m, raw_root / m.recording_id / VIDEO, params.propose) for m in recordings]
-    proposals = [p for batch in map_episodes(_propose_job, jobs, params.executor, desc="propose") for p in batch]
-    write_table(proposals, Proposal, out)
-    return len(proposals)
