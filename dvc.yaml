@@ -321,95 +321,51 @@ stages:
           x: step
           cache: false
 
-  train_stage1:
-    desc: "StenoVLA-3D stage 1 (SPEC 4): frozen backbone + LoRA, frozen f_psi, fusion, memory and heads; the five losses on stride-4 samples, 3 epochs"
-    cmd: endocausal train --stage 1 --params params.yaml --data data/endocausal --pointmap models/pointmap_encoder --out models/stage1 --metrics metrics/train_stage1
-    deps:
-      - data/endocausal/tables
-      - data/endocausal/frames
-      - data/endocausal/pointmaps
-      - data/endocausal/meta
-      - models/pointmap_encoder
-      - ${train.backbone.checkpoint}
-      - training/train.py
-      - training/model.py
-      - training/chunks.py
-      - training/prompting.py
-      - training/frames.py
-      - training/fusion.py
-      - training/memory.py
-      - training/checkpoint.py
-      - training/dataset.py
-      - training/device.py
-      - training/pointmap_encoder.py
-      - pipeline/rules/output_format.py
-      - pipeline/core/augment.py
-    params:
-      - train.seed
-      - train.device
-      - train.backbone
-      - train.lora
-      - train.prompt
-      - train.heads
-      - train.loss
-      - train.geometry_dropout
-      - train.optimizer
-      - train.chunk_length
-      - train.loader_workers
-      - train.stage1
-      - train.ablation
-    outs:
-      - models/stage1
-    metrics:
-      - metrics/train_stage1/metrics.json:
-          cache: false
-    plots:
-      - metrics/train_stage1/plots/metrics:
-          x: step
-          cache: false
-
-  train_stage2:
-    desc: "StenoVLA-3D stage 2 from stage 1: plus transition samples and the previous target controller state, token weights motion 3 / activate-deactivate 20 / no_change 1, 1 epoch"
-    cmd: endocausal train --stage 2 --params params.yaml --data data/endocausal --init models/stage1 --out models/stage2 --metrics metrics/train_stage2
-    deps:
-      - data/endocausal/tables
-      - data/endocausal/frames
-      - data/endocausal/pointmaps
-      - data/endocausal/meta
-      - models/stage1
-      - ${train.backbone.checkpoint}
-      - training/train.py
-      - training/model.py
-      - training/chunks.py
-      - training/prompting.py
-      - training/frames.py
-      - training/fusion.py
-      - training/memory.py
-      - training/checkpoint.py
-      - training/dataset.py
-      - training/device.py
-      - training/pointmap_encoder.py
-      - pipeline/rules/output_format.py
-      - pipeline/core/augment.py
-    params:
-      - train.seed
-      - train.device
-      - train.loss
-      - train.geometry_dropout
-      - train.optimizer
-      - train.chunk_length
-      - train.loader_workers
-      - train.stage2
-      - train.ablation
-    outs:
-      - models/stage2
-    metrics:
-      - metrics/train_stage2/metrics.json:
-          cache: false
-    plots:
-      - metrics/train_stage2/plots/metrics:
-          x: step
-          cache: false
+  train:
+    foreach:  # train@stage1 from the pretrained f_psi, train@stage2 from stage 1's checkpoint
+      stage1:
+        stage: 1
+        init_option: --pointmap
+        init: models/pointmap_encoder
+        desc: "StenoVLA-3D stage 1 (SPEC 4): frozen backbone + LoRA, frozen f_psi, fusion, memory and heads; the five losses on stride-4 samples, 3 epochs"
+      stage2:
+        stage: 2
+        init_option: --init
+        init: models/stage1
+        desc: "StenoVLA-3D stage 2 from stage 1: plus transition samples and the previous target controller state, token weights motion 3 / activate-deactivate 20 / no_change 1, 1 epoch"
+    do:
+      desc: ${item.desc}
+      cmd: endocausal train --stage ${item.stage} --params params.yaml --data data/endocausal ${item.init_option} ${item.init} --out models/${key} --metrics metrics/train_${key}
+      deps:
+        - data/endocausal/tables
+        - data/endocausal/frames
+        - data/endocausal/pointmaps
+        - data/endocausal/meta
+        - ${item.init}
+        - ${train.backbone.checkpoint}
+      params:  # stage 2 reads its architecture from stage 1's checkpoint: the stage-1 keys re-run it through models/stage1
+        - train.seed
+        - train.device
+        - train.backbone
+        - train.lora
+        - train.prompt
+        - train.heads
+        - train.loss
+        - train.geometry_dropout
+        - train.optimizer
+        - train.chunk_length
+        - train.loader_workers
+        - train.${key}
+        - train.ablation
+      outs:
+        - models/${key}
+      metrics:
+        - metrics/train_${key}/metrics.json:
+            cache: false
+      plots:
+        - metrics/train_${key}/plots/metrics:
+            x: step
+            cache: false
 
   evaluate:
     desc: "Open-loop evaluation of StenoVLA-3D on the recorded test episodes (SPEC 4): greedy, at most 192 new tokens; Semantic, Action, report, per-state accuracy, confusion"

@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 from collections import defaultdict
 from collections.abc import Iterable, Sequence
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -19,11 +20,17 @@ from pycocotools import mask as coco_mask
 
 from annotator.masks import CocoRle, decode_coco_rle, encode_coco_rle, mask_polygon, polygon_mask
 from annotator.review import ReviewedInstance
-from pipeline.config import ReviewParams
 from schemas.records import InstanceAnnotation, Proposal
 from schemas.vocab import InstanceClass, ReviewStatus
 
 _Key = tuple[str, int, InstanceClass]
+
+
+class MatchThresholds(Protocol):
+    """The two IoU thresholds of matching (the pipeline's ``review`` parameters have them)."""
+
+    match_iou: float
+    accept_iou: float
 
 
 def _polygon_rle(polygon: np.ndarray, height: int, width: int) -> dict:
@@ -50,7 +57,7 @@ def proposal_iou(polygons: Sequence[ArrayLike], proposals: Sequence[Proposal], h
     ).reshape(len(polygons), len(proposals))
 
 
-def review_status(iou: float, deleted: bool, params: ReviewParams) -> ReviewStatus:
+def review_status(iou: float, deleted: bool, params: MatchThresholds) -> ReviewStatus:
     """The status of a reviewed instance paired with a proposal at mask IoU ``iou``."""
     if deleted:
         return ReviewStatus.DELETED
@@ -107,7 +114,7 @@ def _deleted(p: Proposal, like: ReviewedInstance | None) -> InstanceAnnotation |
 def review_annotations(
     reviewed: Iterable[ReviewedInstance],
     proposals: Iterable[Proposal],
-    params: ReviewParams,
+    params: MatchThresholds,
     size: dict[str, tuple[int, int]],
 ) -> list[InstanceAnnotation]:
     """Reviewed instances with status, proposal link and IoU, plus the deleted proposals.
@@ -131,7 +138,7 @@ def review_annotations(
 def _match_group(
     revs: list[ReviewedInstance],
     cands: list[Proposal],
-    params: ReviewParams,
+    params: MatchThresholds,
     size: tuple[int, int],
     reviewer: ReviewedInstance | None,
 ) -> list[InstanceAnnotation]:

@@ -13,6 +13,7 @@ from datetime import datetime
 
 import numpy as np
 
+from schemas.errors import EndoCausalError
 from schemas.vocab import EventType, InstanceClass, OpeningShape, RecoveryKind, Termination
 
 
@@ -79,7 +80,7 @@ class ImportResult:
         return [p for p in self.problems if not p.repaired]
 
 
-class ImportFailed(ValueError):
+class ImportFailed(EndoCausalError, ValueError):
     """A reviewed file has elements that cannot be imported (strict mode)."""
 
     def __init__(self, problems: list[ImportProblem]):

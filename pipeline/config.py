@@ -1,4 +1,9 @@
-"""Typed view of params.yaml: every number a stage uses, validated once at load time."""
+"""Typed view of params.yaml: every number a stage uses, validated once at load time.
+
+The dataset stages' sections are defined here; ``train:`` is :mod:`training.config`'s and
+``runtime:`` is :mod:`pipeline.runtime.config`'s. Every code default equals params.yaml's
+value (tests/test_config_defaults.py).
+"""
 
 from __future__ import annotations
 
@@ -7,16 +12,16 @@ from pathlib import Path
 from typing import Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, Field, ValidationError
 
+from pipeline.config_base import Section
+from pipeline.runtime.config import RuntimeParams
+from schemas.errors import EndoCausalError
 from schemas.vocab import InstanceClass, ProposerBackend, Split
+from training.config import TrainParams
 
 
-class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-
-class ExecutorParams(_Section):
+class ExecutorParams(Section):
     """How every per-episode stage runs (pipeline/core/executor.py); results never depend on it."""
 
     backend: Literal["local", "ray"] = Field("local", description="local: a process pool here; ray: Ray tasks")
@@ -31,7 +36,7 @@ class ExecutorParams(_Section):
     ray_num_cpus_per_task: float = Field(1.0, gt=0, description="CPUs Ray reserves for each episode task")
 
 
-class SampleParams(_Section):
+class SampleParams(Section):
     recordings: int = Field(8, ge=1)
     max_frames: int = Field(520, ge=40, description="longer episodes are cut and terminated incomplete")
     width: int = Field(320, ge=64)
@@ -43,7 +48,7 @@ class SampleParams(_Section):
     distal_confirmation_probability: float = Field(0.75, ge=0, le=1)
 
 
-class OrganParams(_Section):
+class OrganParams(Section):
     radius_mm: float = Field(gt=0)
     length_mm: float = Field(gt=0)
     curvature_deg_per_100mm: float = Field(ge=0)
@@ -51,7 +56,7 @@ class OrganParams(_Section):
     fold_period_mm: float = Field(ge=0)
 
 
-class PhantomParams(_Section):
+class PhantomParams(Section):
     fov_deg: float = Field(110.0, gt=10, lt=170)
     esophagus: OrganParams
     colon: OrganParams
@@ -69,7 +74,7 @@ class PhantomParams(_Section):
     noise_sigma: float = Field(0.012, ge=0)
 
 
-class MotorParams(_Section):
+class MotorParams(Section):
     yaw_deg_per_frame: float = Field(0.9, gt=0)
     pitch_deg_per_frame: float = Field(0.9, gt=0)
     axial_mm_per_frame: float = Field(0.55, gt=0)
@@ -77,7 +82,7 @@ class MotorParams(_Section):
     max_bend_deg: float = Field(55.0, gt=0, lt=90)
 
 
-class TeleopParams(_Section):
+class TeleopParams(Section):
     hold_frames: int = Field(4, ge=1)
     tau_px: float = Field(28, gt=0)
     confirm_distance_mm: float = Field(70.0, gt=0)
@@ -88,11 +93,11 @@ class TeleopParams(_Section):
     wall_clearance_mm: float = Field(1.2, ge=0)
 
 
-class IngestParams(_Section):
+class IngestParams(Section):
     fps: int = Field(20, ge=1, description="the frame rate every recording must have")
 
 
-class LabelParams(_Section):
+class LabelParams(Section):
     tau_a: float = Field(40, gt=0, description="px, motion-action threshold (SPEC 3.7)")
     stride: int = Field(4, ge=1, description="decision stride in frames")
     write_margin: float = Field(0.25, ge=0, description="memory write: area exceeds the best so far by this fraction")
@@ -100,7 +105,7 @@ class LabelParams(_Section):
     centre_fraction: float = Field(0.15, gt=0, lt=0.5, description="spatial words: half-width of the centre band")
 
 
-class Sam3Params(_Section):
+class Sam3Params(Section):
     checkpoint: str = Field("models/sam3", description="local checkpoint directory (from_pretrained)")
     model_id: str = Field("facebook/sam3", description="what the checkpoint is, for provenance")
     score_threshold: float = Field(0.5, ge=0, le=1)
@@ -109,7 +114,7 @@ class Sam3Params(_Section):
     device: str = Field("auto", pattern="^(auto|cpu|cuda(:[0-9]+)?)$")
 
 
-class ClassicalParams(_Section):
+class ClassicalParams(Section):
     """The embedded OpenCV proposer's parameters (pipeline/proposers/classical.py).
 
     Lengths are pixels of the working image (``work_width`` wide); areas are fractions of
@@ -151,20 +156,25 @@ class ClassicalParams(_Section):
     track_max_gap: int = Field(5, ge=0, description="frames a track survives unseen")
 
 
-class ProposeParams(_Section):
+class ProposeParams(Section):
     backend: ProposerBackend = ProposerBackend.CLASSICAL
-    prompts: tuple[InstanceClass, ...] = tuple(InstanceClass)
+    prompts: tuple[InstanceClass, ...] = (
+        InstanceClass.POLYP,
+        InstanceClass.ULCER,
+        InstanceClass.STENOSIS,
+        InstanceClass.LUMEN,
+    )
     min_area_px: int = Field(30, ge=1, description="smaller proposed masks are dropped")
     sam3: Sam3Params = Sam3Params()
     classical: ClassicalParams = ClassicalParams()
 
 
-class ReviewExportParams(_Section):
+class ReviewExportParams(Section):
     cvat_masks: bool = Field(False, description="CVAT tasks carry masks (CVAT RLE) instead of polygons")
     labelstudio_stride: int = Field(20, ge=1, description="every n-th frame becomes a Label Studio task")
 
 
-class ReviewParams(_Section):
+class ReviewParams(Section):
     dir: str = Field("data/annotations/cvat", description="the reviewed files (the annotators' exports)")
     format: str = Field("cvat", pattern="^(cvat|coco|labelstudio)$", description="their exchange format")
     accept_iou: float = Field(0.9, gt=0, le=1, description="a reviewed mask this close to its proposal is accepted")
@@ -173,7 +183,7 @@ class ReviewParams(_Section):
     label_map: dict[str, str] = Field(default_factory=dict, description="tool label -> our class or event")
 
 
-class SplitParams(_Section):
+class SplitParams(Section):
     """Split assignment by recording (SPEC §3.14); the three fractions sum to 1."""
 
     seed: int = Field(20261212, ge=0, description="seeds the shuffle of each organ's recordings")
@@ -181,13 +191,18 @@ class SplitParams(_Section):
     val: float = Field(0.1, ge=0, le=1)
     test: float = Field(0.1, ge=0, le=1)
 
+    @property
+    def fractions(self) -> dict[Split, float]:
+        """The fraction of each split, in split order."""
+        return {s: getattr(self, s.value) for s in Split}
+
     def model_post_init(self, context: object, /) -> None:
         total = self.train + self.val + self.test
         if abs(total - 1) > 1e-9:
             raise ValueError(f"split fractions train + val + test must sum to 1, got {total:g}")
 
 
-class AugmentParams(_Section):
+class AugmentParams(Section):
     """Training-split augmentation (SPEC §3.15): what each variant's parameters are drawn from.
 
     Factor ranges are (low, high), drawn uniformly; 1 leaves the image unchanged.
@@ -212,7 +227,7 @@ class AugmentParams(_Section):
                 raise ValueError(f"{name} range must satisfy 0 < low <= high, got ({low:g}, {high:g})")
 
 
-class PhotometricParams(_Section):
+class PhotometricParams(Section):
     """The embedded photometric depth estimator (pipeline/pointmaps/photometric.py).
 
     Levels are fractions of full scale of the 8-bit, gamma-encoded frame.
@@ -234,7 +249,7 @@ class PhotometricParams(_Section):
             raise ValueError(f"specular_window_px must be odd, got {self.specular_window_px}")
 
 
-class Da3Params(_Section):
+class Da3Params(Section):
     """Depth Anything 3, run in its own environment (pipeline/pointmaps/da3.py, ``make da3-env``)."""
 
     checkpoint: str = Field("models/da3-base", description="local checkpoint directory (from_pretrained)")
@@ -247,7 +262,7 @@ class Da3Params(_Section):
     device: str = Field("auto", pattern="^(auto|cpu|cuda(:[0-9]+)?)$")
 
 
-class PointMapParams(_Section):
+class PointMapParams(Section):
     """Per-view point maps (SPEC §3.16, pipeline/pointmaps)."""
 
     backend: Literal["photometric", "da3"] = Field("photometric", description="photometric: embedded; da3: DA3")
@@ -256,7 +271,7 @@ class PointMapParams(_Section):
     da3: Da3Params = Da3Params()
 
 
-class AssembleParams(_Section):
+class AssembleParams(Section):
     """The assembled dataset (data/endocausal): its version and the task instruction every sample carries."""
 
     version: str = Field("0.1.0", pattern=r"^\d+\.\d+\.\d+$", description="dataset version (semver)")
@@ -267,7 +282,7 @@ class AssembleParams(_Section):
     )
 
 
-class LeRobotParams(_Section):
+class LeRobotParams(Section):
     """The optional LeRobotDataset v3.0 export of data/endocausal (pipeline/stages/export_lerobot.py)."""
 
     include_augmented: bool = Field(False, description="also export the augmented training variants (re-rendered)")
@@ -276,7 +291,7 @@ class LeRobotParams(_Section):
     robot_type: str = Field("endocausal-3dof-endoscope", min_length=1)
 
 
-class AuditParams(_Section):
+class AuditParams(Section):
     """``endocausal audit``: re-verification of a built dataset (pipeline/audit)."""
 
     scale_tolerance: float = Field(
@@ -285,230 +300,7 @@ class AuditParams(_Section):
     listed: int = Field(200, ge=1, description="violations printed and tabled in the report (violations.json has all)")
 
 
-class ArchitectureParams(_Section):
-    """A Qwen3-VL architecture built from a config with random weights (the tiny default, the 2B benchmark)."""
-
-    vocab_size: int = Field(ge=16, description="text vocabulary (the tiny backbone: BPE merges trained up to this)")
-    hidden_size: int = Field(ge=8, description="d, the text hidden size")
-    intermediate_size: int = Field(ge=8)
-    layers: int = Field(ge=1)
-    heads: int = Field(ge=1)
-    kv_heads: int = Field(ge=1)
-    head_dim: int = Field(ge=2)
-    mrope_section: tuple[int, int, int] = Field(description="temporal/height/width split of head_dim / 2")
-    vision_depth: int = Field(ge=1)
-    vision_hidden: int = Field(ge=8)
-    vision_intermediate: int = Field(ge=8)
-    vision_heads: int = Field(ge=1)
-    deepstack_layers: tuple[int, ...] = Field(description="vision layers whose features are added to early LM layers")
-    rope_theta: float = Field(gt=0)
-    max_positions: int = Field(ge=1)
-
-    def model_post_init(self, context: object, /) -> None:
-        if sum(self.mrope_section) != self.head_dim // 2:
-            raise ValueError(f"mrope_section must sum to head_dim / 2 = {self.head_dim // 2}, got {self.mrope_section}")
-
-
-class BackboneParams(_Section):
-    checkpoint: str = Field("models/qwen3vl-tiny", description="Qwen3-VL conditional-generation directory")
-    dtype: Literal["float32", "bfloat16", "float16"] = "float32"
-
-
-class LoraParams(_Section):
-    rank: int = Field(16, ge=1)
-    alpha: float = Field(32.0, gt=0)
-    dropout: float = Field(0.05, ge=0, lt=1)
-
-
-class PromptParams(_Section):
-    image_size: tuple[int, int] = Field((64, 96), description="(height, width) frames are resized to")
-    history: int = Field(4, ge=0, description="previous decision frames shown before the current one")
-
-    def model_post_init(self, context: object, /) -> None:
-        if any(side <= 0 or side % 32 for side in self.image_size):
-            raise ValueError(f"image_size sides must be positive multiples of 32 (patch x merge): {self.image_size}")
-
-
-class PointMapPretrainParams(_Section):
-    """f_psi's own stage: masked point-map reconstruction (training/pointmap_encoder.py)."""
-
-    epochs: int = Field(3, ge=1)
-    batch_size: int = Field(8, ge=1)
-    lr: float = Field(1e-3, gt=0)
-    weight_decay: float = Field(0.01, ge=0)
-    mask_ratio: float = Field(0.5, gt=0, lt=1, description="fraction of the 16 views hidden from the encoder")
-    target_size: int = Field(14, ge=1, description="side of the pooled XYZ grid the decoder reconstructs")
-
-
-class PointMapEncoderParams(_Section):
-    embed_dim: int = Field(256, ge=1, description="z_g")
-    channels: tuple[int, ...] = Field((4, 8, 16, 32), min_length=1, description="3D-conv widths, one per block")
-    pretrain: PointMapPretrainParams = PointMapPretrainParams()
-
-
-class HeadParams(_Section):
-    memory_dim: int = Field(512, ge=1, description="e_k, h_k and each lesion slot")
-    report_hidden: int = Field(512, ge=1, description="the report network's shared feature")
-    dropout: float = Field(0.1, ge=0, lt=1, description="F_proj's dropout")
-
-
-class LossWeightParams(_Section):
-    lm: float = Field(1.0, ge=0)
-    report: float = Field(1.0, ge=0)
-    lesion: float = Field(0.5, ge=0)
-    write: float = Field(0.25, ge=0)
-    shape: float = Field(0.1, ge=0)
-    review: float = Field(0.5, ge=0, description="needs-review samples' weight in the LM, lesion and write losses")
-
-
-class OptimizerParams(_Section):
-    lr_lora: float = Field(5e-6, gt=0)
-    lr_other: float = Field(5e-5, gt=0)
-    weight_decay: float = Field(0.01, ge=0)
-    grad_clip: float = Field(1.0, gt=0)
-
-
-class TokenWeightParams(_Section):
-    motion: float = Field(1.0, gt=0, description="tokens of the motion_action value")
-    activate: float = Field(1.0, gt=0, description="tokens of an activate_3d / deactivate_3d value")
-    no_change: float = Field(1.0, gt=0, description="tokens of a no_change value")
-
-
-class StageParams(_Section):
-    epochs: int = Field(ge=1)
-    transitions: bool = Field(description="add the off-stride reconstruction-transition samples")
-    controller_state: bool = Field(description="the prompt carries the previous target controller state")
-    token_weights: TokenWeightParams = TokenWeightParams()
-
-
-class DecodeParams(_Section):
-    max_new_tokens: int = Field(192, ge=1)
-    use_cache: bool = Field(False, description="KV cache (the paper decodes without)")
-
-
-class LatencyParams(_Section):
-    decisions: int = Field(3, ge=1, description="timed decisions per setting (after one warm-up)")
-    full_size_image_size: tuple[int, int] = Field((256, 320), description="frames of the --full-size benchmark")
-
-
-class AblationParams(_Section):
-    """The paper's ablation table: each switch false removes one component; all true is the full model.
-
-    Stored in the checkpoint's ModelSpec, so evaluation and robot trials rebuild the same model.
-    """
-
-    reasoning: bool = Field(True, description="false: the LM target's reasoning is empty, so no trace is emitted")
-    temporal_memory: bool = Field(
-        True, description="false: no GRU, h_k = 0 (history frames stay in the prompt: that is the observation)"
-    )
-    persistent_memory: bool = Field(
-        True, description="false: no lesion slots or write head; s = p = 0, the report reads h_K alone"
-    )
-    geometry_fusion: bool = Field(
-        True, description="false: v_g = 0 always (no residual, no shape head), o_k target `not observable`"
-    )
-
-
-class TrainParams(_Section):
-    """StenoVLA-3D (SPEC §4 Training; training/)."""
-
-    seed: int = Field(20261212, ge=0)
-    device: str = Field("auto", pattern="^(auto|cpu|cuda(:[0-9]+)?)$")
-    backbone: BackboneParams = BackboneParams()
-    tiny: ArchitectureParams = ArchitectureParams(
-        vocab_size=1024,
-        hidden_size=64,
-        intermediate_size=128,
-        layers=2,
-        heads=4,
-        kv_heads=2,
-        head_dim=16,
-        mrope_section=(4, 2, 2),
-        vision_depth=2,
-        vision_hidden=32,
-        vision_intermediate=64,
-        vision_heads=2,
-        deepstack_layers=(0,),
-        rope_theta=5e6,
-        max_positions=32768,
-    )
-    full_size: ArchitectureParams = ArchitectureParams(
-        vocab_size=151936,
-        hidden_size=2048,
-        intermediate_size=6144,
-        layers=28,
-        heads=16,
-        kv_heads=8,
-        head_dim=128,
-        mrope_section=(24, 20, 20),
-        vision_depth=24,
-        vision_hidden=1024,
-        vision_intermediate=4096,
-        vision_heads=16,
-        deepstack_layers=(5, 11, 17),
-        rope_theta=5e6,
-        max_positions=262144,
-    )
-    lora: LoraParams = LoraParams()
-    prompt: PromptParams = PromptParams()
-    pointmap: PointMapEncoderParams = PointMapEncoderParams()
-    heads: HeadParams = HeadParams()
-    loss: LossWeightParams = LossWeightParams()
-    geometry_dropout: float = Field(0.5, ge=0, le=1)
-    optimizer: OptimizerParams = OptimizerParams()
-    chunk_length: int = Field(16, ge=1, description="decisions of one episode per optimiser step")
-    loader_workers: int = Field(1, ge=0, description="DataLoader processes preparing chunks")
-    stage1: StageParams = StageParams(epochs=3, transitions=False, controller_state=False)
-    stage2: StageParams = StageParams(
-        epochs=1,
-        transitions=True,
-        controller_state=True,
-        token_weights=TokenWeightParams(motion=3.0, activate=20.0, no_change=1.0),
-    )
-    decode: DecodeParams = DecodeParams()
-    latency: LatencyParams = LatencyParams()
-    ablation: AblationParams = AblationParams()
-
-
-class GeometryWorkerParams(_Section):
-    """The closed loop's asynchronous geometry worker (pipeline/runtime/geometry_worker.py); its
-    views are every ``pointmaps.frame_stride``-th frame of the active interval."""
-
-    views: int = Field(16, ge=1, le=16, description="views per request at most: the active interval's latest")
-    min_decisions_between: int = Field(5, ge=1, description="decisions from one request to the next, at least")
-    sim_wait_decisions: int = Field(
-        1, ge=1, description="simulation: a request made at decision k is complete at decision k + this"
-    )
-
-
-class HardwareParams(_Section):
-    """The lab robot (pipeline/runtime/hardware.py): the endoscope camera and the motor driver."""
-
-    port: str = Field("/dev/ttyUSB0", min_length=1, description="the motor driver's serial port (or pyserial URL)")
-    baudrate: int = Field(115200, gt=0)
-    ack_timeout_s: float = Field(0.5, gt=0, description="a command line unanswered this long: emergency stop")
-    max_command_hz: float = Field(20.0, gt=0, description="command lines per second at most; a faster one waits")
-    camera: str = Field("0", min_length=1, description="OpenCV capture source: device index, video file or URL")
-    frame_timeout_s: float = Field(1.0, gt=0, description="no new camera frame for this long: emergency stop")
-    width: int = Field(320, ge=16, description="frames are resized to the policy's training resolution")
-    height: int = Field(256, ge=16)
-    fx: float = Field(112.03, gt=0, description="calibrated intrinsics at width x height, px")
-    fy: float = Field(112.03, gt=0)
-    cx: float = Field(159.5)
-    cy: float = Field(127.5)
-
-
-class RuntimeParams(_Section):
-    """The closed-loop runtime (pipeline/runtime/loop.py); decisions every ``labels.stride`` frames."""
-
-    history: int = Field(4, ge=0, description="previous decision frames in each observation")
-    max_decisions: int = Field(150, ge=1, description="an episode the policy has not ended stops here")
-    max_invalid_outputs: int = Field(3, ge=1, description="malformed outputs in a row that end the episode")
-    geometry: GeometryWorkerParams = GeometryWorkerParams()
-    hardware: HardwareParams = HardwareParams()
-
-
-class RobotTrialParams(_Section):
+class RobotTrialParams(Section):
     """``endocausal robot-trial`` with the simulator backend (pipeline/stages/robot_trial.py)."""
 
     seed: int = Field(20261212, ge=0, description="draws every trial's phantom and start pose")
@@ -516,13 +308,13 @@ class RobotTrialParams(_Section):
     min_visible_px: int = Field(100, ge=1, description="a lesion seen this large at a decision is available")
 
 
-class EvaluateParams(_Section):
-    """Open-loop evaluation (pipeline/stages/evaluate.py): the recorded episodes of one split, decoded by train.decode."""
+class EvaluateParams(Section):
+    """Open-loop evaluation (pipeline/stages/evaluate.py): one split's recorded episodes, decoded by train.decode."""
 
     split: Split = Field(Split.TEST, description="the split whose recorded (unaugmented) episodes are replayed")
 
 
-class Params(_Section):
+class Params(Section):
     seed: int
     executor: ExecutorParams = ExecutorParams()
     sample: SampleParams = SampleParams()
@@ -546,7 +338,7 @@ class Params(_Section):
     robot_trial: RobotTrialParams = RobotTrialParams()
 
 
-class ParamsError(ValueError):
+class ParamsError(EndoCausalError, ValueError):
     """params.yaml is missing, unreadable or breaks a constraint."""
 
 

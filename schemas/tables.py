@@ -22,6 +22,7 @@ from pydantic import TypeAdapter, ValidationError
 
 from schemas.arrow import arrow_schema
 from schemas.atomic import atomic_path
+from schemas.errors import EndoCausalError
 from schemas.records import Record
 
 R = TypeVar("R", bound=Record)
@@ -31,7 +32,7 @@ _MAX_PROBLEMS = 5
 _KEY_LABELS = {"recording_id": "recording", "episode_id": "episode", "step": "step", "frame_index": "frame"}
 
 
-class SchemaValidationError(ValueError):
+class SchemaValidationError(EndoCausalError, ValueError):
     """A table's schema or one of its rows breaks its record model."""
 
 

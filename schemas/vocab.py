@@ -153,3 +153,25 @@ class Split(StrEnum):
 
 ORIGINAL = "original"
 """The variant name of a recorded (unaugmented) episode; augmented ones are aug-1 .. aug-n."""
+
+
+class PolicyName(StrEnum):
+    """Who drives the endoscope in a closed-loop trial."""
+
+    EXPERT = "expert"  # the rule-based expert: the labelling rules on the simulator's ground truth
+    STENOVLA = "stenovla"  # the trained StenoVLA-3D
+
+
+class TrialBackend(StrEnum):
+    """Where a closed-loop trial runs."""
+
+    SIM = "sim"  # the phantom simulator
+    HARDWARE = "hardware"  # the lab robot: camera and four-motor driver
+
+
+class Precision(StrEnum):
+    """Floating-point precision of a model's weights and activations (torch dtypes of the same names)."""
+
+    FLOAT32 = "float32"
+    BFLOAT16 = "bfloat16"
+    FLOAT16 = "float16"

@@ -6,9 +6,10 @@ import json
 
 import pytest
 
+from pipeline.evaluation.scores import scores
 from pipeline.rules.output_format import DecisionOutput, format_output
 from pipeline.runtime.policy import Observation, PolicyDecision
-from pipeline.stages.evaluate import EvaluationError, evaluate, scores, write_evaluation
+from pipeline.stages.evaluate import EvaluationError, evaluate, write_evaluation
 from schemas.records import Episode
 from schemas.split import SplitDecision
 from schemas.tables import read_records

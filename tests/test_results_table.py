@@ -6,7 +6,8 @@ import json
 
 import pytest
 
-from pipeline.stages.results import PAPER_ROW, write_results
+from pipeline.evaluation.table_i import PAPER_ROW
+from pipeline.stages.results import write_results
 
 
 def _metrics(policy: str, semantic: float | None, esophag: float, colon: float) -> dict:

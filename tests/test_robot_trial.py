@@ -11,6 +11,8 @@ from typer.testing import CliRunner
 
 from pipeline.cli import app
 from pipeline.config import Params, load_params
+from pipeline.evaluation.table_i import trial_table
+from pipeline.evaluation.trials import FailureCause, judge_trial, trial_metrics, trial_specs
 from pipeline.phantom.anatomy import build_anatomy
 from pipeline.phantom.episode import RecordingSpec
 from pipeline.phantom.render import FIRST_POLYP, STENOSIS
@@ -18,22 +20,14 @@ from pipeline.rules.reasoning import SeenInstance, reasoning_text
 from pipeline.rules.report import EpisodeReport
 from pipeline.runtime.loop import DecisionRecord, EpisodeEnd, EpisodeResult
 from pipeline.runtime.sim_backend import FrameTruth
-from pipeline.stages.robot_trial import (
-    FailureCause,
-    PolicyName,
-    PolicySpec,
-    _sim_trial,
-    judge_trial,
-    table_markdown,
-    trial_metrics,
-    trial_specs,
-)
+from pipeline.stages.robot_trial import PolicySpec, _sim_trial
 from schemas.vocab import (
     InstanceClass,
     MotionAction,
     NavigationState,
     OpeningShape,
     Organ,
+    PolicyName,
     ReconstructionState,
     SafetyConstraint,
     TargetSource,
@@ -146,7 +140,7 @@ def test_metrics_and_table_i_row():
     assert m["latency_s"]["geometry"] == {"mean": 0.6, "std": 0.1, "n": 2}
     expert = trial_metrics(PolicyName.EXPERT, trials, None)
     assert expert["table_i"]["avg"] == 75.0, "the mean of the metrics it has, as the paper's pi0.5 row"
-    assert "| expert | -- | -- | 50.0 | 100.0 | 75.0 |" in table_markdown(expert)
+    assert "| expert | -- | -- | 50.0 | 100.0 | 75.0 |" in trial_table(expert)
 
 
 def _small(params: Params) -> Params:

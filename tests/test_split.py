@@ -29,6 +29,7 @@ from schemas.vocab import (
 )
 
 SEED = 20261212
+FRACTIONS = SplitParams().fractions
 PARAMS = Path(__file__).resolve().parents[1] / "params.yaml"
 
 
@@ -95,7 +96,7 @@ def _placed(recording_id: str, split_: Split, variant: str = "original") -> Spli
 
 def test_full_scale_is_exactly_320_40_40_and_stratified():
     recordings = _recordings(200)
-    splits = assign_splits(recordings, SEED)
+    splits = assign_splits(recordings, SEED, FRACTIONS)
     assert Counter(splits.values()) == {Split.TRAIN: 320, Split.VAL: 40, Split.TEST: 40}
     expected = {Split.TRAIN: 160, Split.VAL: 20, Split.TEST: 20}
     assert _by_organ(splits, recordings) == {organ: expected for organ in Organ}
@@ -105,15 +106,15 @@ def test_full_scale_is_exactly_320_40_40_and_stratified():
 def test_deterministic_for_a_seed_and_different_for_another():
     recordings = _recordings(200)
     shuffled = dict(reversed(list(recordings.items())))
-    assert assign_splits(recordings, SEED) == assign_splits(shuffled, SEED)
-    other = assign_splits(recordings, SEED + 1)
-    assert other != assign_splits(recordings, SEED)
-    assert Counter(other.values()) == Counter(assign_splits(recordings, SEED).values())
+    assert assign_splits(recordings, SEED, FRACTIONS) == assign_splits(shuffled, SEED, FRACTIONS)
+    other = assign_splits(recordings, SEED + 1, FRACTIONS)
+    assert other != assign_splits(recordings, SEED, FRACTIONS)
+    assert Counter(other.values()) == Counter(assign_splits(recordings, SEED, FRACTIONS).values())
 
 
 def test_sample_sized_set_has_every_organ_in_train_and_non_empty_val_and_test():
     recordings = _recordings(4)
-    by_organ = _by_organ(assign_splits(recordings, SEED), recordings)
+    by_organ = _by_organ(assign_splits(recordings, SEED, FRACTIONS), recordings)
     assert all(counts[Split.TRAIN] >= 1 for counts in by_organ.values())
     assert sum(by_organ.values(), Counter()) == {Split.TRAIN: 6, Split.VAL: 1, Split.TEST: 1}
 
@@ -121,7 +122,7 @@ def test_sample_sized_set_has_every_organ_in_train_and_non_empty_val_and_test():
 @pytest.mark.parametrize(("esophagus", "colon"), [(1, 0), (1, 1), (2, 1), (3, 0), (2, 2), (5, 5), (7, 2), (13, 11)])
 def test_tiny_sets_keep_each_organ_in_train_and_fill_val_and_test_when_possible(esophagus, colon):
     recordings = {f"e{i}": Organ.ESOPHAGUS for i in range(esophagus)} | {f"c{i}": Organ.COLON for i in range(colon)}
-    splits = assign_splits(recordings, SEED)
+    splits = assign_splits(recordings, SEED, FRACTIONS)
     assert set(splits) == set(recordings)
     by_organ = _by_organ(splits, recordings)
     assert all(by_organ[organ][Split.TRAIN] >= 1 for organ in set(recordings.values()))
@@ -193,7 +194,7 @@ def test_stage_writes_assignments_and_every_decision_with_its_split(tmp_path, ta
     recordings_table, decisions_table, decisions = tables
     summary = split(recordings_table, decisions_table, tmp_path / "split", params)
     assignments = read_records(tmp_path / "split/assignments.parquet", SplitAssignment)
-    expected = assign_splits(_recordings(4), params.split.seed)
+    expected = assign_splits(_recordings(4), params.split.seed, params.split.fractions)
     assert {a.recording_id: a.split for a in assignments} == expected
     assert all(a.organ is _recordings(4)[a.recording_id] for a in assignments)
     written = read_records(tmp_path / "split/decisions.parquet", SplitDecision)

@@ -9,12 +9,13 @@ import pytest
 import torch
 import yaml
 
-from pipeline.config import AblationParams, DecodeParams, load_params
+from pipeline.config import load_params
 from pipeline.rules.output_format import parse_output
 from pipeline.runtime.policy import Observation
 from schemas.vocab import OpeningShape, ReconstructionState
 from tests.tiny_vla import INSTRUCTION, build_tiny_vla, episode_chunks, synthetic_episode, tiny_params
 from training.checkpoint import read_spec, save_checkpoint
+from training.config import AblationParams, DecodeParams
 from training.memory import MemoryState
 from training.model import StenoVLA3D
 from training.pointmap_encoder import PointMapEncoder
@@ -79,9 +80,8 @@ def test_params_default_to_the_full_model_and_the_train_stages_track_them():
     assert params.train.ablation == AblationParams()
     assert all(params.train.ablation.model_dump().values())
     stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
-    for stage in ("train_stage1", "train_stage2"):
-        tracked = stages[stage]["params"]
-        assert "train.ablation" in tracked or "train" in tracked, stage
+    tracked = stages["train"]["do"]["params"]  # train@stage1 and train@stage2
+    assert "train.ablation" in tracked or "train" in tracked
 
 
 def test_full_model_keeps_every_module(full):

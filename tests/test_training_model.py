@@ -8,12 +8,13 @@ import numpy as np
 import pytest
 import torch
 
-from pipeline.config import DecodeParams, Params, load_params
+from pipeline.config import Params, load_params
 from pipeline.rules.output_format import FIELDS
 from pipeline.runtime.policy import Observation
 from schemas.vocab import LesionClass, ReconstructionState
 from tests.tiny_vla import INSTRUCTION, build_tiny_vla, episode_chunks, synthetic_episode, tiny_params
 from training.checkpoint import load_checkpoint, save_checkpoint
+from training.config import DecodeParams
 from training.latency import bench_policy
 from training.memory import MemoryState
 from training.policy import StenoVLAPolicy

@@ -8,7 +8,7 @@ import pytest
 import torch
 from transformers import Qwen3VLForConditionalGeneration
 
-from pipeline.config import PointMapEncoderParams, TrainParams
+from training.config import PointMapEncoderParams, TrainParams
 from training.fusion import GeometryFusion
 from training.memory import LESIONS, LesionMemory, MemoryState, ReportNet
 from training.pointmap_encoder import (

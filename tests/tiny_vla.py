@@ -12,10 +12,10 @@ from typing import Any
 
 import torch
 
-from pipeline.config import BackboneParams, PointMapEncoderParams, PromptParams, TrainParams
 from pipeline.rules.point_map_pack import MAP_SHAPE, VIEWS
 from schemas.vocab import MotionAction, NavigationState, OpeningShape, ReconstructionAction, ReconstructionState
 from training.chunks import Chunk, ChunkBuilder
+from training.config import BackboneParams, PointMapEncoderParams, PromptParams, TrainParams
 from training.model import ModelSpec, StenoVLA3D
 from training.pointmap_encoder import PointMapEncoder
 from training.tiny_backbone import build_tiny_backbone

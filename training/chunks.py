@@ -18,8 +18,8 @@ from torch import Tensor
 from torch.utils.data import Dataset
 from transformers import ProcessorMixin
 
-from pipeline.config import AblationParams, PromptParams, TokenWeightParams
 from schemas.vocab import ReconstructionState
+from training.config import AblationParams, PromptParams, TokenWeightParams
 from training.dataset import EndoCausalDataset
 from training.frames import resize
 from training.memory import LESIONS

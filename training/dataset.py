@@ -6,7 +6,6 @@ variants are rendered on the fly from the original frame with ``AugmentTransform
 
 from __future__ import annotations
 
-import json
 import time
 from collections.abc import Callable, Sequence
 from enum import StrEnum
@@ -18,6 +17,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from pipeline.core.augment import AugmentTransform
+from pipeline.core.dataset_layout import DatasetLayout, pointmap_file
 from pipeline.rules.point_map_pack import MAP_SHAPE, VIEWS, pack_point_maps
 from schemas.augment import AugmentVariant
 from schemas.dataset import FrameLocation
@@ -57,22 +57,21 @@ class EndoCausalDataset(Dataset[dict[str, Any]]):
     def __init__(
         self, root: str | Path, split: Split | str, history: int = 4, image_size: tuple[int, int] | None = None
     ) -> None:
-        self.root = Path(root)
+        self.layout = DatasetLayout(Path(root))
         self.history = history
         self.image_size = image_size
-        tables = self.root / "tables"
-        self.instruction: str = json.loads((self.root / "meta" / "info.json").read_text())["instruction"]
-        self.decisions = read_records(tables / "decisions.parquet", SplitDecision, where={"split": Split(split).value})
-        self.episodes = {e.episode_id: e for e in read_records(tables / "episodes.parquet", Episode)}
-        variants = read_records(tables / "augment_variants.parquet", AugmentVariant)
+        table = self.layout.table
+        self.instruction: str = self.layout.read_info()["instruction"]
+        self.decisions = read_records(table("decisions"), SplitDecision, where={"split": Split(split).value})
+        self.episodes = {e.episode_id: e for e in read_records(table("episodes"), Episode)}
+        variants = read_records(table("augment_variants"), AugmentVariant)
         self.transforms = {v.episode_id: AugmentTransform.from_record(v) for v in variants}
         self.written = {v.episode_id: v.frames_path for v in variants if v.frames_path}  # augment.write_frames
         self.frames = {
-            (f.recording_id, f.frame_index): (f.file, f.row)
-            for f in read_records(tables / "frames_index.parquet", FrameLocation)
+            (f.recording_id, f.frame_index): (f.file, f.row) for f in read_records(table("frames_index"), FrameLocation)
         }
         self.views: dict[str, list[PointMapIndex]] = {}
-        for view in read_records(tables / "pointmap_index.parquet", PointMapIndex):
+        for view in read_records(table("pointmap_index"), PointMapIndex):
             self.views.setdefault(view.episode_id, []).append(view)
         steps: dict[str, list[int]] = {}
         for d in self.decisions:
@@ -90,7 +89,7 @@ class EndoCausalDataset(Dataset[dict[str, Any]]):
 
     def _array(self, file: str) -> np.ndarray:
         if file not in self._arrays:
-            self._arrays[file] = np.load(self.root / file, mmap_mode="r")
+            self._arrays[file] = np.load(self.layout.path(file), mmap_mode="r")
         return self._arrays[file]
 
     def frame(self, decision: SplitDecision, frame_index: int) -> np.ndarray:
@@ -114,7 +113,7 @@ class EndoCausalDataset(Dataset[dict[str, Any]]):
 
     def view_map(self, view: PointMapIndex) -> np.ndarray:
         """One stored float16 (4, 112, 112) [X, Y, Z, M] view, from its episode's memory-mapped file."""
-        return np.asarray(self._array(f"pointmaps/{view.file}")[view.index_in_file])
+        return np.asarray(self._array(pointmap_file(view.file))[view.index_in_file])
 
     def clip(self, decision: SplitDecision) -> np.ndarray:
         """The packed point maps available at ``decision``: float32 (4, 16, 112, 112)."""
@@ -197,15 +196,18 @@ def bench_loader(root: Path, split: Split, batch_size: int, batches: int, worker
         if i + 1 == batches:
             break
     rate = seen / (time.perf_counter() - start)
-    info = json.loads((root / "meta" / "info.json").read_text())
+    layout = dataset.layout
+    info = layout.read_info()
     episodes = info["counts"]["episodes"]
     decisions = sum(info["counts"]["decisions"].values())
-    augmented_rows = sum(
-        d.variant != ORIGINAL for d in read_records(root / "tables" / "decisions.parquet", SplitDecision)
-    )
+    augmented_rows = sum(d.variant != ORIGINAL for d in read_records(layout.table("decisions"), SplitDecision))
     size = {
-        name: sum(p.stat().st_size for p in (root / name).rglob("*") if p.is_file())
-        for name in ("tables", "frames", "pointmaps")
+        name: sum(p.stat().st_size for p in directory.rglob("*") if p.is_file())
+        for name, directory in (
+            ("tables", layout.tables_dir),
+            ("frames", layout.frames_dir),
+            ("pointmaps", layout.pointmaps_dir),
+        )
     }
     per_augmented = size["tables"] * augmented_rows / decisions / max(episodes["augmented"], 1)
     per_original = (

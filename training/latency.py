@@ -17,10 +17,11 @@ import numpy as np
 import torch
 from transformers import AutoProcessor
 
-from pipeline.config import BackboneParams, Params, PromptParams
+from pipeline.config import Params
 from pipeline.rules.point_map_pack import MAP_SHAPE, VIEWS
 from pipeline.runtime.policy import Observation
 from schemas.vocab import ReconstructionState
+from training.config import BackboneParams, PromptParams
 from training.device import DTYPES
 from training.model import ModelSpec, StenoVLA3D
 from training.pointmap_encoder import PointMapEncoder

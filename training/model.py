@@ -25,15 +25,8 @@ from pydantic import BaseModel, ConfigDict
 from torch import Tensor, nn
 from transformers import AutoProcessor, ProcessorMixin, Qwen3VLForConditionalGeneration
 
-from pipeline.config import (
-    AblationParams,
-    BackboneParams,
-    HeadParams,
-    LoraParams,
-    PointMapEncoderParams,
-    PromptParams,
-)
 from schemas.vocab import OPENING_SHAPE_CLASSES
+from training.config import AblationParams, BackboneParams, HeadParams, LoraParams, PointMapEncoderParams, PromptParams
 from training.device import DTYPES
 from training.fusion import GeometryFusion
 from training.memory import LesionMemory, ReportNet

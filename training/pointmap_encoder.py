@@ -22,11 +22,12 @@ from safetensors.torch import load_file, save_file
 from torch import Tensor, nn
 from torch.utils.data import DataLoader, Dataset
 
-from pipeline.config import PointMapEncoderParams, TrainParams
 from pipeline.rules.point_map_pack import MAP_SHAPE, VIEWS
 from schemas.atomic import atomic_path
+from training.config import PointMapEncoderParams, TrainParams
 from training.dataset import EndoCausalDataset
 from training.device import resolve_device, seed_everything
+from training.errors import TrainingError
 
 ENCODER_FILE, CONFIG_FILE = "encoder.safetensors", "config.json"
 
@@ -129,7 +130,7 @@ def pretrain_pointmap(data: Path, out: Path, metrics: Path, params: TrainParams)
     p = params.pointmap.pretrain
     clips = _Clips(EndoCausalDataset(data, "train", history=0))
     if not len(clips):
-        raise ValueError(f"{data}: the training split has no decision with geometry to pretrain f_psi on")
+        raise TrainingError(f"{data}: the training split has no decision with geometry to pretrain f_psi on")
     encoder = PointMapEncoder(params.pointmap).to(device)
     decoder = MaskedViewDecoder(params.pointmap.embed_dim, p.target_size).to(device)
     optimiser = torch.optim.AdamW([*encoder.parameters(), *decoder.parameters()], lr=p.lr, weight_decay=p.weight_decay)

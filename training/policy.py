@@ -16,9 +16,10 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
-from pipeline.config import DecodeParams, Params, TrainParams
+from pipeline.config import Params
 from pipeline.runtime.policy import Observation, PolicyDecision
 from training.checkpoint import load_checkpoint
+from training.config import DecodeParams, TrainParams
 from training.device import resolve_device
 from training.frames import resize
 from training.memory import LESIONS, MemoryState

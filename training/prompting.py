@@ -17,7 +17,6 @@ import torch
 from torch import Tensor
 from transformers import ProcessorMixin
 
-from pipeline.config import TokenWeightParams
 from pipeline.rules.output_format import DecisionOutput, format_output
 from schemas.vocab import (
     MotionAction,
@@ -27,6 +26,7 @@ from schemas.vocab import (
     ReconstructionState,
     SafetyConstraint,
 )
+from training.config import TokenWeightParams
 
 IGNORE = -100
 

@@ -26,10 +26,10 @@ from transformers import (
 )
 from transformers.models.qwen2.tokenization_qwen2 import PRETOKENIZE_REGEX
 
-from pipeline.config import ArchitectureParams
 from pipeline.rules.output_format import DecisionOutput, format_output
 from schemas.atomic import atomic_path
 from schemas.vocab import OpeningShape, ReconstructionState
+from training.config import ArchitectureParams
 from training.dataset import EndoCausalDataset
 from training.prompting import prompt_text
 

@@ -28,12 +28,13 @@ from dvclive import Live
 from torch import Tensor
 from torch.utils.data import DataLoader
 
-from pipeline.config import LossWeightParams, TrainParams
 from schemas.atomic import sha256_tree
 from training.checkpoint import load_checkpoint, read_spec, save_checkpoint
 from training.chunks import Chunk, ChunkBuilder, EpochChunks
+from training.config import LossWeightParams, TrainParams
 from training.dataset import EndoCausalDataset
 from training.device import resolve_device, seed_everything
+from training.errors import TrainingError
 from training.memory import LESIONS, MemoryState
 from training.model import ModelSpec, StenoVLA3D
 from training.pointmap_encoder import load_encoder
@@ -108,7 +109,7 @@ def train_stage(
     settings = params.stage1 if stage == 1 else params.stage2
     if stage == 1:
         if encoder_dir is None:
-            raise ValueError("stage 1 needs the pretrained point-map encoder (--pointmap)")
+            raise TrainingError("stage 1 needs the pretrained point-map encoder (--pointmap)")
         encoder, encoder_params = load_encoder(encoder_dir)
         spec = ModelSpec(
             backbone=params.backbone,
@@ -122,10 +123,10 @@ def train_stage(
         model = StenoVLA3D.build(spec, encoder)
     else:
         if init is None:
-            raise ValueError("stage 2 continues from the stage 1 checkpoint (--init)")
+            raise TrainingError("stage 2 continues from the stage 1 checkpoint (--init)")
         spec = read_spec(init).model_copy(update={"controller_state": settings.controller_state})
         if spec.ablation != params.ablation:
-            raise ValueError(
+            raise TrainingError(
                 f"train.ablation {params.ablation.model_dump()} differs from the stage 1 checkpoint's "
                 f"{spec.ablation.model_dump()}: an ablation is trained from stage 1"
             )

@@ -51,9 +51,9 @@ def events_check(ds: DatasetDir) -> tuple[CheckResult, set[str]]:
     """Every recording's timeline; returns the result and the recordings whose timeline is invalid."""
     result = CheckResult()
     by_recording: dict[str, list[Event]] = defaultdict(list)
-    for event in read_records(ds.table("events"), Event):
+    for event in read_records(ds.layout.table("events"), Event):
         by_recording[event.recording_id].append(event)
-    recordings = {m.recording_id for m in read_records(ds.table("recordings"), RecordingMetadata)}
+    recordings = {m.recording_id for m in read_records(ds.layout.table("recordings"), RecordingMetadata)}
     broken = set()
     for recording in sorted(recordings):
         try:
@@ -152,12 +152,12 @@ def _review_job(job: _ReviewJob) -> tuple[list[Violation], int]:
 def review_check(ds: DatasetDir, executor: ExecutorParams) -> CheckResult:
     """Reviewed instances and their hulls, one recording per worker."""
     result = CheckResult()
-    recordings = read_records(ds.table("recordings"), RecordingMetadata)
-    jobs = [_ReviewJob(m, ds.root / "tables", ds.params.review) for m in recordings]
+    recordings = read_records(ds.layout.table("recordings"), RecordingMetadata)
+    jobs = [_ReviewJob(m, ds.layout.tables_dir, ds.params.review) for m in recordings]
     for violations, instances in map_episodes(_review_job, jobs, executor, "audit review"):
         result.violations += violations
         result.checked["reviewed instances"] += instances
-    result.checked["hulls re-derived"] = pq.read_metadata(ds.table("hulls")).num_rows
+    result.checked["hulls re-derived"] = pq.read_metadata(ds.layout.table("hulls")).num_rows
     return result
 
 
@@ -260,11 +260,11 @@ def _label_job(job: _LabelJob) -> tuple[list[Violation], int]:
 def _variant_check(ds: DatasetDir) -> tuple[CheckResult, list[AugmentVariant]]:
     """The stored variants against those re-drawn from (augment.seed, recording, index)."""
     p = ds.params.augment
-    recordings = {m.recording_id: m for m in read_records(ds.table("recordings"), RecordingMetadata)}
-    stored = read_records(ds.table("augment_variants"), AugmentVariant)
+    recordings = {m.recording_id: m for m in read_records(ds.layout.table("recordings"), RecordingMetadata)}
+    stored = read_records(ds.layout.table("augment_variants"), AugmentVariant)
     frames_path = {v.episode_id: v.frames_path for v in stored}
     pairs: dict[str, tuple[list[AugmentVariant], list[AugmentVariant]]] = defaultdict(lambda: ([], []))
-    for r in train_recordings(ds.table("split_assignments")):
+    for r in train_recordings(ds.layout.table("split_assignments")):
         if (m := recordings.get(r)) is None:
             continue  # the split check reports an assignment of an unknown recording
         for i in range(1, p.variants + 1):
@@ -292,9 +292,9 @@ def _variant_check(ds: DatasetDir) -> tuple[CheckResult, list[AugmentVariant]]:
 def labels_check(ds: DatasetDir, executor: ExecutorParams, broken: set[str]) -> CheckResult:
     """Every episode's labels re-derived (originals: labels, variants: augment), skipping the
     recordings whose timeline is invalid (the events check reports those)."""
-    recordings = {m.recording_id: m for m in read_records(ds.table("recordings"), RecordingMetadata)}
+    recordings = {m.recording_id: m for m in read_records(ds.layout.table("recordings"), RecordingMetadata)}
     result, variants = _variant_check(ds)
-    tables = ds.root / "tables"
+    tables = ds.layout.tables_dir
     jobs = [_LabelJob(recordings[r], None, tables, ds.params.labels) for r in sorted(recordings) if r not in broken]
     jobs += [
         _LabelJob(
@@ -314,7 +314,7 @@ def labels_check(ds: DatasetDir, executor: ExecutorParams, broken: set[str]) -> 
 
     audited = {episode_id(j.metadata.recording_id, j.variant.variant if j.variant else ORIGINAL) for j in jobs}
     for table in ("decisions", "episodes"):
-        keys = pq.read_table(ds.table(table), columns=["episode_id", "recording_id"])
+        keys = pq.read_table(ds.layout.table(table), columns=["episode_id", "recording_id"])
         keys = keys.filter(pc.invert(pc.is_in(keys.column("recording_id"), pa.array(sorted(broken), pa.string()))))
         for eid in sorted(set(keys.column("episode_id").to_pylist()) - audited):
             result.violations.append(

@@ -18,7 +18,7 @@ import pyarrow.parquet as pq
 
 from pipeline.audit.core import CheckResult, show
 from pipeline.config import AuditParams, ExecutorParams, params_hash
-from pipeline.core.dataset_layout import DatasetDir
+from pipeline.core.dataset_layout import DatasetDir, pointmap_file
 from pipeline.core.executor import map_episodes
 from pipeline.core.pointmap_views import table_views
 from pipeline.pointmaps import SCALE_PERCENTILE, PointMap
@@ -45,7 +45,7 @@ class _FileJob:
 
 def _file_job(job: _FileJob) -> tuple[list[Violation], list[float]]:
     """One episode's file; returns its violations and the p95 of valid Z of each view with valid points."""
-    table = f"pointmaps/{job.path.name}"
+    table = pointmap_file(job.path.name)
     want = f"float16 {(len(job.views), *MAP_SHAPE)}"
     try:
         maps = np.load(job.path, mmap_mode="r")
@@ -88,12 +88,12 @@ def pointmap_check(ds: DatasetDir, params: AuditParams, executor: ExecutorParams
     """Every view and file; returns the result and each view's p95 of valid Z (for the report)."""
     result = CheckResult()
     p = ds.params.pointmaps
-    index = read_records(ds.table("pointmap_index"), PointMapIndex)
+    index = read_records(ds.layout.table("pointmap_index"), PointMapIndex)
     by_episode: dict[str, list[PointMapIndex]] = defaultdict(list)
     for v in index:
         by_episode[v.episode_id].append(v)
     columns = ["episode_id", "recording_id", "frame_index", "reconstruction_state"]
-    decisions = pq.read_table(ds.table("decisions"), columns=columns, filters=[("variant", "==", ORIGINAL)])
+    decisions = pq.read_table(ds.layout.table("decisions"), columns=columns, filters=[("variant", "==", ORIGINAL)])
     expected = {e.episode_id: e.frames for e in table_views(decisions, p.frame_stride)}
     provenance = {"estimator": p.backend, "params_hash": params_hash(p)}
     for episode in sorted(set(expected) | set(by_episode)):
@@ -110,7 +110,7 @@ def pointmap_check(ds: DatasetDir, params: AuditParams, executor: ExecutorParams
             result.violations.append(_violation("pointmap_index", episode, "file", f"{episode}.npy", show(files)))
     without_views = [e for e, frames in sorted(expected.items()) if not frames and e not in by_episode]
     jobs = [
-        _FileJob(ds.root / "pointmaps" / f"{episode}.npy", episode, tuple(views), params.scale_tolerance)
+        _FileJob(ds.layout.pointmap(episode), episode, tuple(views), params.scale_tolerance)
         for episode, views in [*sorted(by_episode.items()), *((e, []) for e in without_views)]
     ]
     p95s: list[float] = []
@@ -118,10 +118,10 @@ def pointmap_check(ds: DatasetDir, params: AuditParams, executor: ExecutorParams
         result.violations += violations
         p95s += values
     referenced = {f"{e}.npy" for e in [*by_episode, *without_views]}
-    for path in sorted((ds.root / "pointmaps").glob("*")):
+    for path in sorted(ds.layout.pointmaps_dir.glob("*")):
         if path.name not in referenced:
             result.violations.append(
-                _violation(f"pointmaps/{path.name}", path.stem, "file", "absent (no such episode)", "present")
+                _violation(pointmap_file(path.name), path.stem, "file", "absent (no such episode)", "present")
             )
     result.checked["point-map views"] = len(index)
     result.checked["point-map files"] = len(jobs)

@@ -105,11 +105,11 @@ def _recording_job(job: _RecordingJob) -> list[Violation]:
 def raw_check(ds: DatasetDir, executor: ExecutorParams) -> CheckResult:
     """Every recording's raw files (hashed in parallel, one recording per worker)."""
     entries: dict[str, list[ManifestEntry]] = defaultdict(list)
-    for entry in read_records(ds.table("manifest"), ManifestEntry):
+    for entry in read_records(ds.layout.table("manifest"), ManifestEntry):
         entries[entry.recording_id].append(entry)
-    recordings = {m.recording_id: m for m in read_records(ds.table("recordings"), RecordingMetadata)}
+    recordings = {m.recording_id: m for m in read_records(ds.layout.table("recordings"), RecordingMetadata)}
     jobs = [
-        _RecordingJob(r, recordings.get(r), tuple(entries.get(r, ())), ds.raw, ds.table("frames"))
+        _RecordingJob(r, recordings.get(r), tuple(entries.get(r, ())), ds.raw, ds.layout.table("frames"))
         for r in sorted(set(entries) | set(recordings))
     ]
     result = CheckResult()

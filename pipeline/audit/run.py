@@ -96,5 +96,5 @@ def audit(root: str | Path, raw: str | Path, params: Params) -> AuditResult:
     order = list(AuditCheck)
     violations = sorted(result.violations, key=lambda v: order.index(v.check))
     return AuditResult(
-        ds.root, ds.raw, ds.info, tuple(violations), dict(sorted(result.checked.items())), skipped, tuple(p95)
+        ds.layout.root, ds.raw, ds.info, tuple(violations), dict(sorted(result.checked.items())), skipped, tuple(p95)
     )

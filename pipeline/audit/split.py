@@ -29,7 +29,7 @@ class _Placed(NamedTuple):
 
 def split_check(ds: DatasetDir) -> CheckResult:
     result = CheckResult()
-    recordings = read_records(ds.table("recordings"), RecordingMetadata)
+    recordings = read_records(ds.layout.table("recordings"), RecordingMetadata)
     fractions = {s: getattr(ds.params.split, s.value) for s in Split}
     splits = assign_splits({m.recording_id: m.organ for m in recordings}, ds.params.split.seed, fractions)
     expected = [
@@ -40,14 +40,16 @@ def split_check(ds: DatasetDir) -> CheckResult:
         "split_assignments",
         None,
         expected,
-        read_records(ds.table("split_assignments"), SplitAssignment),
+        read_records(ds.layout.table("split_assignments"), SplitAssignment),
         key=lambda a: a.recording_id,
         where=lambda a: (None, f"recording {a.recording_id}"),
         fields=("organ", "split"),
     )
 
     columns = ["recording_id", "episode_id", "variant", "split"]
-    groups = pq.read_table(ds.table("decisions"), columns=columns).group_by(columns).aggregate([("split", "count")])
+    groups = (
+        pq.read_table(ds.layout.table("decisions"), columns=columns).group_by(columns).aggregate([("split", "count")])
+    )
     placed = [
         _Placed(r, e, v, Split(s), n)
         for r, e, v, s, n in zip(*(groups.column(c).to_pylist() for c in [*columns, "split_count"]))

@@ -9,9 +9,8 @@ import pyarrow.parquet as pq
 
 from pipeline.audit.core import CheckResult, compare_records, show
 from pipeline.config import dataset_params_hash
-from pipeline.core.dataset_layout import DatasetDir
+from pipeline.core.dataset_layout import INFO, DatasetDir, dataset_counts, frame_locations, frames_file
 from pipeline.core.labelling import episode_id
-from pipeline.stages.assemble import dataset_counts, frame_locations
 from schemas.audit import AuditCheck, Violation
 from schemas.dataset import DATASET_TABLES, FrameLocation
 from schemas.records import RecordingMetadata
@@ -26,7 +25,7 @@ def schema_check(ds: DatasetDir) -> tuple[CheckResult, set[str]]:
     result = CheckResult()
     valid = set()
     for name, model in DATASET_TABLES.items():
-        path = ds.table(name)
+        path = ds.layout.table(name)
         contract = f"{model.SCHEMA_NAME} {model.SCHEMA_VERSION}"
         if not path.is_file():
             found = "missing"
@@ -41,7 +40,7 @@ def schema_check(ds: DatasetDir) -> tuple[CheckResult, set[str]]:
             Violation(check=AuditCheck.SCHEMA, table=name, field="table", expected=contract, found=found)
         )
     result.checked["tables"] = len(DATASET_TABLES)
-    for path in sorted((ds.root / "tables").glob("*")):
+    for path in sorted(ds.layout.tables_dir.glob("*")):
         if path.suffix != ".parquet" or path.stem not in DATASET_TABLES:
             result.violations.append(
                 Violation(
@@ -54,16 +53,16 @@ def schema_check(ds: DatasetDir) -> tuple[CheckResult, set[str]]:
 def info_check(ds: DatasetDir) -> CheckResult:
     """meta/info.json's counts, splits, parameters hash and version against the tables and meta/params.json."""
     result = CheckResult()
-    variants = pq.read_table(ds.table("episodes"), columns=["variant"]).column("variant").to_pylist()
-    splits = pq.read_table(ds.table("decisions"), columns=["split"]).column("split").to_pylist()
-    assignments = read_records(ds.table("split_assignments"), SplitAssignment)
+    variants = pq.read_table(ds.layout.table("episodes"), columns=["variant"]).column("variant").to_pylist()
+    splits = pq.read_table(ds.layout.table("decisions"), columns=["split"]).column("split").to_pylist()
+    assignments = read_records(ds.layout.table("split_assignments"), SplitAssignment)
     expected = {
         "counts": dataset_counts(
-            pq.read_metadata(ds.table("recordings")).num_rows,
+            pq.read_metadata(ds.layout.table("recordings")).num_rows,
             variants,
             splits,
-            pq.read_metadata(ds.table("frames_index")).num_rows,
-            pq.read_metadata(ds.table("pointmap_index")).num_rows,
+            pq.read_metadata(ds.layout.table("frames_index")).num_rows,
+            pq.read_metadata(ds.layout.table("pointmap_index")).num_rows,
         ),
         "splits": {s.value: sorted(a.recording_id for a in assignments if a.split is s) for s in Split},
         "params_hash": dataset_params_hash(ds.params),
@@ -74,7 +73,7 @@ def info_check(ds: DatasetDir) -> CheckResult:
             result.violations.append(
                 Violation(
                     check=AuditCheck.INFO,
-                    table="meta/info.json",
+                    table=INFO,
                     field=key,
                     expected=show(value),
                     found=show(ds.info.get(key)),
@@ -84,7 +83,7 @@ def info_check(ds: DatasetDir) -> CheckResult:
         result.violations.append(
             Violation(
                 check=AuditCheck.INFO,
-                table="meta/info.json",
+                table=INFO,
                 field="code_version",
                 expected="a git commit",
                 found="none",
@@ -97,15 +96,15 @@ def info_check(ds: DatasetDir) -> CheckResult:
 def frames_check(ds: DatasetDir) -> CheckResult:
     """The frames index is every decision's (recording, frame), and each frames/<recording>.npy has its shape."""
     result = CheckResult()
-    decisions = pq.read_table(ds.table("decisions"), columns=["recording_id", "frame_index"])
+    decisions = pq.read_table(ds.layout.table("decisions"), columns=["recording_id", "frame_index"])
     used: dict[str, set[int]] = defaultdict(set)
     for recording, frame in zip(
         decisions.column("recording_id").to_pylist(), decisions.column("frame_index").to_pylist()
     ):
         used[recording].add(frame)
-    recordings = read_records(ds.table("recordings"), RecordingMetadata)
+    recordings = read_records(ds.layout.table("recordings"), RecordingMetadata)
     expected = frame_locations({m.recording_id: sorted(used[m.recording_id]) for m in recordings})
-    stored = read_records(ds.table("frames_index"), FrameLocation)
+    stored = read_records(ds.layout.table("frames_index"), FrameLocation)
     result.violations += compare_records(
         AuditCheck.FRAMES,
         "frames_index",
@@ -117,10 +116,10 @@ def frames_check(ds: DatasetDir) -> CheckResult:
         fields=("file", "row"),
     )
     for m in recordings:
-        file = f"frames/{m.recording_id}.npy"
+        file = frames_file(m.recording_id)
         want = (len(used[m.recording_id]), m.height, m.width, 3)
         try:
-            frames = np.load(ds.root / file, mmap_mode="r")
+            frames = np.load(ds.layout.path(file), mmap_mode="r")
             found = f"{frames.dtype} {tuple(frames.shape)}"
         except (OSError, ValueError) as exc:
             found = f"unreadable ({exc})"

@@ -33,6 +33,7 @@ from pipeline.rules.action import motion_action
 from pipeline.rules.motor_command import motor_command
 from schemas.atomic import atomic_path
 from schemas.augment import AugmentVariant
+from schemas.errors import EndoCausalError
 from schemas.records import Hull
 from schemas.split import SplitAssignment
 from schemas.tables import read_records
@@ -248,7 +249,5 @@ def write_frames(video: Path, transform: AugmentTransform, frames: Sequence[int]
         del out
 
 
-
-class AugmentError(ValueError):
+class AugmentError(EndoCausalError, ValueError):
     """The stage's inputs disagree (e.g. a training recording that was never ingested)."""
-

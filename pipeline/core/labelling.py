@@ -211,8 +211,6 @@ def label_episode(
     return decisions, episode
 
 
-
-
 def read_episode_inputs(metadata: RecordingMetadata, hulls: Path, review_dir: Path, ingest_dir: Path) -> EpisodeInputs:
     """One recording's label inputs, reading only its rows of each table."""
     where = {"recording_id": metadata.recording_id}

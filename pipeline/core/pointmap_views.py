@@ -44,4 +44,3 @@ def table_views(table: pa.Table, stride: int) -> list[EpisodeViews]:
         EpisodeViews(e, episodes[e], tuple(range(first[e], last[e] + 1, stride)) if e in first else ())
         for e in sorted(episodes)
     ]
-

@@ -19,13 +19,14 @@ from pydantic_core import ErrorDetails
 from pipeline.core.raw_layout import COMMAND_COLUMNS, COMMANDS, METADATA, RAW_FILES, VIDEO
 from pipeline.rules.motor_command import motor_command
 from schemas.atomic import sha256_file
+from schemas.errors import EndoCausalError
 from schemas.records import FrameRecord, ManifestEntry, RecordingMetadata
 
 _MAX_ROW_PROBLEMS = 5
 _FPS_TOLERANCE = 1e-3
 
 
-class IngestError(ValueError):
+class IngestError(EndoCausalError, ValueError):
     """Raw recordings are invalid; one line per problem, ``recording <id> (<path>): <what>``."""
 
 
@@ -53,10 +54,6 @@ class VideoProbe:
     decoded_frames: int = 0
     size: tuple[int, int] | None = None  # (width, height) of frame 0
     odd_size_frame: tuple[int, tuple[int, int]] | None = None  # first frame of another size
-
-
-
-
 
 
 def discover_recordings(raw_root: Path) -> list[Path]:

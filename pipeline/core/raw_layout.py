@@ -36,4 +36,3 @@ def write_command_log(actions: list[MotionAction], fps: int, path: Path) -> None
         out.writerow(COMMAND_COLUMNS)
         for frame, action in enumerate(actions):
             out.writerow([frame, f"{frame / fps:.3f}", action.value, *motor_command(action)])
-

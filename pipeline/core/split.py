@@ -16,13 +16,12 @@ from fractions import Fraction
 
 import numpy as np
 
+from schemas.errors import EndoCausalError
 from schemas.split import SplitDecision
 from schemas.vocab import Organ, Split
 
-DEFAULT_FRACTIONS: Mapping[Split, float] = {Split.TRAIN: 0.8, Split.VAL: 0.1, Split.TEST: 0.1}
 
-
-class SplitError(ValueError):
+class SplitError(EndoCausalError, ValueError):
     """The split cannot be made: bad fractions, or decisions of an unknown recording."""
 
 
@@ -73,9 +72,7 @@ def split_counts(sizes: Mapping[Organ, int], fractions: Mapping[Split, float]) -
     return counts
 
 
-def assign_splits(
-    recordings: Mapping[str, Organ], seed: int, fractions: Mapping[Split, float] = DEFAULT_FRACTIONS
-) -> dict[str, Split]:
+def assign_splits(recordings: Mapping[str, Organ], seed: int, fractions: Mapping[Split, float]) -> dict[str, Split]:
     """The split of every recording (id -> organ), stratified by organ, sorted by id."""
     by_organ: dict[Organ, list[str]] = defaultdict(list)
     for recording_id in sorted(recordings):
@@ -107,12 +104,6 @@ def check_leakage(rows: Iterable[SplitDecision]) -> None:
     ]
     if leaks:
         raise SplitLeakageError(f"{len(leaks)} recording(s) in more than one split:\n" + "\n".join(leaks))
-
-
-
-
-
-
 
 
 def _shares(fractions: Mapping[Split, float]) -> dict[Split, Fraction]:

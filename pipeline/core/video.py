@@ -36,4 +36,3 @@ def write_video(frames_rgb: np.ndarray, fps: int, path: Path) -> None:
     for frame in frames_rgb:
         writer.write(cv2.cvtColor(frame, cv2.COLOR_RGB2BGR))
     writer.release()
-

@@ -26,4 +26,3 @@ def recording_specs(params: Params) -> list[RecordingSpec]:
             )
         )
     return specs
-

@@ -1,4 +1,4 @@
-"""The closed-loop phantom: a tip state, motor commands in, rendered observations out.
+"""The closed-loop phantom: a tip state, motor commands in, rendered views out.
 
 The same object serves the sample writer (driven by the scripted teleoperator) and,
 later, the robot-trial stage (driven by a policy through the canonical motor commands).
@@ -20,7 +20,9 @@ CONTACT_LOOKAHEAD_MM = 3.0  # wall within this far ahead of the tip counts for c
 
 
 @dataclass(frozen=True)
-class Observation:
+class SimulatorView:
+    """One rendered frame with the tip's state, pose, clearances and contacts (the simulator's ground truth)."""
+
     frame_index: int
     state: TipState
     pose: Pose
@@ -63,7 +65,7 @@ class PhantomSimulator:
         self._noise_seed = noise_seed
         self._polyp_points = _polyp_surface(anatomy)
 
-    def observe(self, haze: float = 0.0) -> Observation:
+    def observe(self, haze: float = 0.0) -> SimulatorView:
         """Render the current frame and measure the tip's clearances."""
         pose = tip_pose(self.state, self.anatomy, self.motors)
         frame = render(self.scene, pose, self.state.s_mm, self._noise_seed * 100_003 + self.frame_index, haze)
@@ -73,7 +75,7 @@ class PhantomSimulator:
             if len(self._polyp_points)
             else float("inf")
         )
-        return Observation(
+        return SimulatorView(
             self.frame_index,
             self.state,
             pose,

@@ -26,7 +26,7 @@ from pipeline.phantom.progress import (
     wall_too_close,
 )
 from pipeline.phantom.render import FIRST_POLYP, LUMEN, STENOSIS
-from pipeline.phantom.simulator import Observation
+from pipeline.phantom.simulator import SimulatorView
 from pipeline.rules.action import motion_action
 from schemas.vocab import EventType, MotionAction, RecoveryKind, Termination
 
@@ -137,7 +137,7 @@ class ScriptedTeleoperator:
                 return float(xs.mean() - (w - 1) / 2), float(ys.mean() - (h - 1) / 2)
         return None
 
-    def act(self, obs: Observation) -> MotionAction:
+    def act(self, obs: SimulatorView) -> MotionAction:
         """The command for this frame; events are logged as their conditions occur."""
         f, s = obs.frame_index, obs.state.s_mm
         st = self.anatomy.stenosis
@@ -190,7 +190,7 @@ class ScriptedTeleoperator:
             self._held = self._decide(ids)
         return self._held
 
-    def _advance_phase(self, obs: Observation, f: int, s: float, st, ids: np.ndarray) -> None:
+    def _advance_phase(self, obs: SimulatorView, f: int, s: float, st, ids: np.ndarray) -> None:
         if self.phase in (Phase.EXPLORE, Phase.INSPECT):
             if stenosis_confirmed(ids, s, st, self.params):
                 self._emit(EventType.STENOSIS_CONFIRMATION, f)

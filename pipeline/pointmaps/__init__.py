@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 
 from pipeline.config import PointMapParams
+from schemas.errors import EndoCausalError
 from schemas.records import Intrinsics
 from schemas.vocab import PointMapFrame
 
@@ -54,7 +55,7 @@ class DepthEstimator(Protocol):
         ...
 
 
-class EstimatorUnavailable(RuntimeError):
+class EstimatorUnavailable(EndoCausalError, RuntimeError):
     """``pointmaps.backend`` names a backend this checkout does not have."""
 
 

@@ -72,4 +72,3 @@ def recording_proposals(
             yield proposal_record(
                 metadata.recording_id, p, proposer.backend, proposer.model_id, digest, proposer.checkpoint_sha256
             )
-

@@ -28,12 +28,13 @@ from annotator.masks import mask_iou
 from pipeline.config import Sam3Params
 from pipeline.proposers.base import MaskProposal
 from schemas.atomic import sha256_tree
+from schemas.errors import EndoCausalError
 from schemas.vocab import InstanceClass, ProposerBackend
 
 LINK_IOU = 0.5  # least mask IoU across a chunk boundary for an object to keep its track id
 
 
-class Sam3CheckpointError(ValueError):
+class Sam3CheckpointError(EndoCausalError, ValueError):
     """The SAM 3 checkpoint directory is missing or cannot be loaded."""
 
 

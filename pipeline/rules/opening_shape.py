@@ -5,10 +5,11 @@ from __future__ import annotations
 from collections import Counter
 from collections.abc import Iterable
 
+from schemas.errors import EndoCausalError
 from schemas.vocab import OpeningShape
 
 
-class OpeningShapeError(ValueError):
+class OpeningShapeError(EndoCausalError, ValueError):
     """An episode has no opening-shape class, or conflicting ones."""
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from schemas.errors import EndoCausalError
 from schemas.records import Event
 from schemas.vocab import EventType, NavigationState, RecoveryKind, Termination
 
@@ -26,7 +27,7 @@ ORDER = (
 OPTIONAL = frozenset({EventType.DISTAL_END_CONFIRMATION})
 
 
-class TimelineError(ValueError):
+class TimelineError(EndoCausalError, ValueError):
     """An episode's events break SPEC §3.5; the message names the episode and the events."""
 
 

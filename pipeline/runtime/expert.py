@@ -33,7 +33,7 @@ from pipeline.phantom.progress import (
     wall_too_close,
 )
 from pipeline.phantom.render import InstanceInfo, instance_table
-from pipeline.phantom.simulator import Observation as SimObservation
+from pipeline.phantom.simulator import SimulatorView
 from pipeline.rules.lesion_memory import LesionMemory
 from pipeline.rules.opening_shape import step_opening_shape
 from pipeline.rules.output_format import DecisionOutput, format_output
@@ -131,7 +131,7 @@ class ExpertPolicy:
         )
         return PolicyDecision(format_output(output), {c: float(c in self._memory.best) for c in LesionClass})
 
-    def _advance(self, truth: SimObservation, frame: int) -> None:
+    def _advance(self, truth: SimulatorView, frame: int) -> None:
         """Log the event whose ground-truth milestone this frame reaches (at most one)."""
         events, teleop = self.events, self.params.teleop
         if EventType.USABLE_VIEW not in events:

@@ -37,16 +37,17 @@ import cv2
 import numpy as np
 import serial
 
-from pipeline.config import HardwareParams
 from pipeline.rules.motor_command import MotorCommand
+from pipeline.runtime.config import HardwareParams
 from pipeline.runtime.loop import HOLD, FrameLost
+from schemas.errors import EndoCausalError
 
 
-class MotorDriverError(RuntimeError):
+class MotorDriverError(EndoCausalError, RuntimeError):
     """The motor driver answered with an error, wrongly, or not at all."""
 
 
-class CameraError(RuntimeError):
+class CameraError(EndoCausalError, RuntimeError):
     """The capture source cannot be opened."""
 
 

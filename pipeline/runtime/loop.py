@@ -41,6 +41,7 @@ from pipeline.rules.reconstruction import executed_state
 from pipeline.rules.report import EpisodeReport
 from pipeline.runtime.geometry_worker import GeometryWorker
 from pipeline.runtime.policy import Observation, Policy
+from schemas.errors import EndoCausalError
 from schemas.vocab import (
     LesionClass,
     MotionAction,
@@ -53,7 +54,7 @@ from schemas.vocab import (
 HOLD = motor_command(MotionAction.STOP)
 
 
-class FrameLost(RuntimeError):
+class FrameLost(EndoCausalError, RuntimeError):
     """The camera gave no new frame in time."""
 
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.phantom.simulator import Observation, PhantomSimulator
+from pipeline.phantom.simulator import PhantomSimulator, SimulatorView
 from pipeline.rules.motor_command import MotorCommand
 
 
@@ -29,11 +29,11 @@ class FrameTruth:
 
 
 class SimCamera:
-    """Renders the phantom's current frame; ``current`` is its full simulator observation."""
+    """Renders the phantom's current frame; ``current`` is its full :class:`SimulatorView`."""
 
     def __init__(self, sim: PhantomSimulator):
         self.sim = sim
-        self.current: Observation | None = None
+        self.current: SimulatorView | None = None
         self.truth: list[FrameTruth] = []
 
     def read(self) -> np.ndarray:

@@ -36,6 +36,7 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from pipeline.config import Params, dataset_params, dataset_params_hash
+from pipeline.core.dataset_layout import DatasetLayout, dataset_counts, frame_locations
 from pipeline.core.executor import map_episodes
 from pipeline.core.raw_layout import VIDEO
 from pipeline.core.split import check_leakage
@@ -45,14 +46,15 @@ from schemas.arrow import arrow_schema
 from schemas.atomic import atomic_path
 from schemas.augment import AugmentVariant
 from schemas.dataset import DATASET_TABLES, FrameLocation
+from schemas.errors import EndoCausalError
 from schemas.pointmaps import PointMapIndex
 from schemas.records import Decision, Episode, Record, RecordingMetadata
 from schemas.split import SplitAssignment, SplitDecision
 from schemas.tables import read_records, write_table, write_table_by_group
-from schemas.vocab import ORIGINAL, MotionAction, NavigationState, Split
+from schemas.vocab import MotionAction, NavigationState, Split
 
 
-class AssembleError(ValueError):
+class AssembleError(EndoCausalError, ValueError):
     """The inputs disagree: an augmented recording outside train, or a video shorter than its decisions."""
 
 
@@ -126,31 +128,6 @@ def code_version(cwd: Path) -> str:
         not line[3:].startswith(("data/", '"data/')) and line[3:] != "dvc.lock" for line in status.stdout.splitlines()
     )
     return head.stdout.strip() + ("+dirty" if dirty else "")
-
-
-def frame_locations(frames: Mapping[str, Sequence[int]]) -> list[FrameLocation]:
-    """Where each recording's stored frames (increasing indices) lie: ``frames/<recording>.npy``, row by row."""
-    return [
-        FrameLocation(recording_id=r, frame_index=f, file=f"frames/{r}.npy", row=i)
-        for r, indices in frames.items()
-        for i, f in enumerate(indices)
-    ]
-
-
-def dataset_counts(
-    recordings: int, variants: Sequence[str], splits: Sequence[str], frames: int, views: int
-) -> dict[str, Any]:
-    """info.json's counts from the episodes' variants and the decisions' splits."""
-    return {
-        "recordings": recordings,
-        "episodes": {
-            "original": sum(v == ORIGINAL for v in variants),
-            "augmented": sum(v != ORIGINAL for v in variants),
-        },
-        "decisions": {s.value: sum(x == s for x in splits) for s in Split},
-        "frames": frames,
-        "pointmap_views": views,
-    }
 
 
 def _link_or_copy(source: Path, target: Path) -> None:
@@ -282,16 +259,16 @@ def assemble(inputs: Inputs, out_dir: Path, params: Params, project: Path = Path
     locations = frame_locations(frames)
 
     with atomic_path(out_dir) as tmp:
-        for sub in ("tables", "frames", "pointmaps", "meta"):
-            (tmp / sub).mkdir(parents=True)
-        tables = tmp / "tables"
-        write_table(decisions, SplitDecision, tables / "decisions.parquet")
-        write_table(episodes, Episode, tables / "episodes.parquet")
+        out = DatasetLayout(tmp)
+        for directory in (out.tables_dir, out.frames_dir, out.pointmaps_dir, out.meta_dir):
+            directory.mkdir(parents=True)
+        write_table(decisions, SplitDecision, out.table("decisions"))
+        write_table(episodes, Episode, out.table("episodes"))
         recording_ids = [m.recording_id for m in recordings]
         for name, source in inputs.copied_tables().items():
-            _copy_table(source, DATASET_TABLES[name], tables / f"{name}.parquet", recording_ids)
-        write_table(views, PointMapIndex, tables / "pointmap_index.parquet")
-        write_table(locations, FrameLocation, tables / "frames_index.parquet")
+            _copy_table(source, DATASET_TABLES[name], out.table(name), recording_ids)
+        write_table(views, PointMapIndex, out.table("pointmap_index"))
+        write_table(locations, FrameLocation, out.table("frames_index"))
 
         jobs = [
             _FramesJob(
@@ -299,17 +276,17 @@ def assemble(inputs: Inputs, out_dir: Path, params: Params, project: Path = Path
                 frames[m.recording_id],
                 m.width,
                 m.height,
-                tmp / "frames" / f"{m.recording_id}.npy",
+                out.frames(m.recording_id),
             )
             for m in recordings
         ]
         for _ in map_episodes(write_recording_frames, jobs, params.executor, "assemble frames"):
             pass
         for source in sorted(inputs.pointmaps.glob("*.npy")):
-            _link_or_copy(source, tmp / "pointmaps" / source.name)
+            _link_or_copy(source, out.pointmaps_dir / source.name)
         for variant in read_records(inputs.augment / "variants.parquet", AugmentVariant):
             if variant.frames_path:  # augment.write_frames: frames/<episode_id>.npy, the same path in the dataset
-                _link_or_copy(inputs.augment / variant.frames_path, tmp / variant.frames_path)
+                _link_or_copy(inputs.augment / variant.frames_path, out.path(variant.frames_path))
 
         split_ids = {s.value: sorted(r for r, x in splits.items() if x is s) for s in Split}
         info = {
@@ -330,9 +307,9 @@ def assemble(inputs: Inputs, out_dir: Path, params: Params, project: Path = Path
         }
         info = json.loads(json.dumps(info))
         stats = _stats(decisions, episodes)
-        _write_json(tmp / "meta" / "info.json", info)
-        _write_json(tmp / "meta" / "params.json", dataset_params(params))
-        _write_json(tmp / "meta" / "stats.json", stats)
-        _write_plots(tmp / "plots", stats, sorted(episodes, key=lambda e: e.episode_id))
-        (tmp / "README.md").write_text(_card(info))
+        _write_json(out.info, info)
+        _write_json(out.params, dataset_params(params))
+        _write_json(out.stats, stats)
+        _write_plots(out.plots_dir, stats, sorted(episodes, key=lambda e: e.episode_id))
+        out.card.write_text(_card(info))
     return info

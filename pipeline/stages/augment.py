@@ -28,6 +28,7 @@ from pipeline.core.augment import (
     variant_seed,
     write_frames,
 )
+from pipeline.core.dataset_layout import frames_file
 from pipeline.core.executor import map_episodes
 from pipeline.core.labelling import episode_id, label_episode, read_episode_inputs
 from pipeline.core.raw_layout import VIDEO
@@ -58,12 +59,10 @@ def _augment_job(job: _Job) -> tuple[AugmentVariant, list[Decision], Episode]:
     )
     frames_path = None
     if job.video is not None:
-        frames_path = f"frames/{episode.episode_id}.npy"
+        frames_path = frames_file(episode.episode_id)  # the same path in the assembled dataset
         steps = [d.frame_index for d in decisions if not d.is_transition]
         write_frames(job.video, transform, steps, job.out_dir / frames_path)
     return transform.record(job.metadata.recording_id, frames_path), decisions, episode
-
-
 
 
 def _collect(

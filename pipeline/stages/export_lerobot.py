@@ -34,11 +34,13 @@ import pyarrow.parquet as pq
 
 from pipeline.config import LeRobotParams
 from pipeline.core.augment import AugmentTransform
+from pipeline.core.dataset_layout import DatasetLayout
 from pipeline.rules.motor_command import motor_command
 from pipeline.rules.output_format import DecisionOutput, format_output
 from schemas.atomic import atomic_path
 from schemas.augment import AugmentVariant
 from schemas.dataset import FrameLocation
+from schemas.errors import EndoCausalError
 from schemas.split import SplitDecision
 from schemas.tables import read_records
 from schemas.vocab import ORIGINAL, ReconstructionState, Split
@@ -51,7 +53,7 @@ EPISODES_PATH = "meta/episodes/chunk-000/file-000.parquet"
 _LABELS = ("navigation_state", "safety_constraint", "opening_shape", "motion_action", "reconstruction_action")
 
 
-class LeRobotExportError(ValueError):
+class LeRobotExportError(EndoCausalError, ValueError):
     """The dataset cannot be written in the LeRobot layout (names the episode)."""
 
 
@@ -63,8 +65,8 @@ class _Episode:
     decisions: tuple[SplitDecision, ...]
 
 
-def _episodes(root: Path, include_augmented: bool) -> list[_Episode]:
-    decisions = read_records(root / "tables" / "decisions.parquet", SplitDecision)
+def _episodes(dataset: DatasetLayout, include_augmented: bool) -> list[_Episode]:
+    decisions = read_records(dataset.table("decisions"), SplitDecision)
     frames = [d for d in decisions if not d.is_transition and (include_augmented or d.variant == ORIGINAL)]
     order = {s: i for i, s in enumerate(Split)}
     frames.sort(key=lambda d: (order[d.split], d.episode_id, d.frame_index))
@@ -95,15 +97,15 @@ def _files(episodes: Sequence[_Episode], per_file: int, chunks_size: int) -> Ite
 class _FrameSource:
     """Decision frames from data/endocausal/frames, re-rendered for augmented variants."""
 
-    def __init__(self, root: Path) -> None:
-        self.root = root
+    def __init__(self, dataset: DatasetLayout) -> None:
+        self.dataset = dataset
         self.locations = {
             (f.recording_id, f.frame_index): (f.file, f.row)
-            for f in read_records(root / "tables" / "frames_index.parquet", FrameLocation)
+            for f in read_records(dataset.table("frames_index"), FrameLocation)
         }
         self.transforms = {
             v.episode_id: AugmentTransform.from_record(v)
-            for v in read_records(root / "tables" / "augment_variants.parquet", AugmentVariant)
+            for v in read_records(dataset.table("augment_variants"), AugmentVariant)
         }
         self._arrays: dict[str, np.ndarray] = {}
 
@@ -113,10 +115,10 @@ class _FrameSource:
         except KeyError:
             raise LeRobotExportError(
                 f"episode {decision.episode_id} step {decision.step}: frame {decision.frame_index} "
-                f"of {decision.recording_id} is not in {self.root / 'tables' / 'frames_index.parquet'}"
+                f"of {decision.recording_id} is not in {self.dataset.table('frames_index')}"
             ) from None
         if file not in self._arrays:
-            self._arrays[file] = np.load(self.root / file, mmap_mode="r")
+            self._arrays[file] = np.load(self.dataset.path(file), mmap_mode="r")
         rgb = np.array(self._arrays[file][row])
         transform = self.transforms.get(decision.episode_id)
         return transform.image(rgb) if transform is not None else rgb
@@ -248,12 +250,13 @@ class _ImageStats:
 
 def export_lerobot(root: Path, out_dir: Path, params: LeRobotParams, fps: float, stride: int) -> dict[str, Any]:
     """Write ``root`` (an assembled data/endocausal) to ``out_dir`` in the LeRobot v3.0 layout; returns info.json."""
-    info_in = json.loads((root / "meta" / "info.json").read_text())
-    episodes = _episodes(root, params.include_augmented)
+    dataset = DatasetLayout(root)
+    info_in = dataset.read_info()
+    episodes = _episodes(dataset, params.include_augmented)
     if not episodes:
         raise LeRobotExportError(f"{root}: no decisions to export")
     rate = fps / stride
-    source = _FrameSource(root)
+    source = _FrameSource(dataset)
     episode_rows: list[dict[str, Any]] = []
     numeric: dict[str, list[np.ndarray]] = {name: [] for name in _DATA_TYPES if name != "next.done"}
     image_stats = _ImageStats()

@@ -56,4 +56,3 @@ def _collect(results: Iterable[RecordingHulls], summary: HullsSummary) -> Iterat
         summary.deleted += result.deleted
         summary.degenerate += result.degenerate
         yield result.hulls
-

@@ -51,4 +51,3 @@ def ingest(raw_root: str | Path, out_dir: str | Path, params: Params) -> IngestS
         write_table([result.metadata for result in checks], RecordingMetadata, tmp / "recordings.parquet")
         write_table(frames, FrameRecord, tmp / "frames.parquet")
     return IngestSummary(len(checks), len(frames), sum(entry.size_bytes for entry in manifest), out_dir)
-

@@ -53,4 +53,3 @@ def label(hulls: Path, review_dir: Path, ingest_dir: Path, out_dir: Path, params
     write_table_by_group(batches, Decision, out_dir / "decisions.parquet")
     write_table(episodes, Episode, out_dir / "episodes.parquet")
     return len(episodes), sum(e.n_steps for e in episodes)
-

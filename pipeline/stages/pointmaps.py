@@ -28,6 +28,7 @@ from pipeline.core.raw_layout import VIDEO
 from pipeline.core.video import iter_video_frames
 from pipeline.pointmaps import MAP_SIZE, DepthEstimator, PointMap, load_estimator, view_point_maps
 from schemas.atomic import atomic_path
+from schemas.errors import EndoCausalError
 from schemas.pointmaps import PointMapIndex
 from schemas.records import Intrinsics, RecordingMetadata
 from schemas.tables import read_records, write_table
@@ -35,10 +36,8 @@ from schemas.tables import read_records, write_table
 INDEX = "index.parquet"
 
 
-
-
-
-
+class PointMapInputError(EndoCausalError, ValueError):
+    """The decisions name a recording that was not ingested, or a video is shorter than its decisions."""
 
 
 def pointmaps(decisions_table: Path, ingest_dir: Path, raw_root: Path, out_dir: Path, params: Params) -> int:
@@ -47,7 +46,7 @@ def pointmaps(decisions_table: Path, ingest_dir: Path, raw_root: Path, out_dir: 
     episodes = active_views(Path(decisions_table), params.pointmaps.frame_stride)
     missing = sorted({e.recording_id for e in episodes} - set(recordings))
     if missing:
-        raise ValueError(f"{decisions_table}: recordings not in {ingest_dir}: {', '.join(missing)}")
+        raise PointMapInputError(f"{decisions_table}: recordings not in {ingest_dir}: {', '.join(missing)}")
     with atomic_path(out_dir) as tmp:
         tmp.mkdir(parents=True)
         jobs = [(e, recordings[e.recording_id], Path(raw_root) / e.recording_id / VIDEO) for e in episodes]
@@ -115,4 +114,4 @@ def episode_point_maps(
             batch = []
         if target is None:
             return
-    raise ValueError(f"{video}: the video ends before frame {target}")
+    raise PointMapInputError(f"{video}: the video ends before frame {target}")

@@ -36,12 +36,6 @@ from schemas.records import Intrinsics, RecordingMetadata, RecordingSource
 DEVICE = "phantom-simulator"
 
 
-
-
-
-
-
-
 def _write_recording(episode: SimulatedEpisode, params: Params, raw: Path, annotations: Path, truth: Path) -> None:
     spec, camera = episode.spec, episode.camera
     rec_dir = raw / spec.recording_id

@@ -47,8 +47,7 @@ def split(recordings_table: Path, decisions_table: Path, out_dir: Path, params: 
     """
     recordings = read_records(recordings_table, RecordingMetadata)
     organs = {m.recording_id: m.organ for m in recordings}
-    fractions = {s: getattr(params.split, s.value) for s in Split}
-    splits = assign_splits(organs, params.split.seed, fractions)
+    splits = assign_splits(organs, params.split.seed, params.split.fractions)
     keys = pq.read_table(decisions_table, columns=["episode_id", "recording_id"])
     unknown = sorted(set(pc.unique(keys["recording_id"]).to_pylist()) - set(splits))
     if unknown:
@@ -75,4 +74,3 @@ def split(recordings_table: Path, decisions_table: Path, out_dir: Path, params: 
 def _by_episode(path: Path, model: type[R], episodes: Iterable[str]) -> Iterator[list[R]]:
     for episode in episodes:
         yield read_records(path, model, {"episode_id": episode})
-

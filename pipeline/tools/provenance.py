@@ -21,11 +21,12 @@ import pyarrow.parquet as pq
 
 from pipeline.config import params_hash
 from pipeline.core.augment import AugmentTransform, augmented_inputs
-from pipeline.core.dataset_layout import DatasetDir
+from pipeline.core.dataset_layout import PARAMS, DatasetDir, pointmap_file
 from pipeline.core.labelling import read_episode_inputs
 from pipeline.rules.point_map_pack import sampled_indices
 from schemas.atomic import sha256_file
 from schemas.augment import AugmentVariant
+from schemas.errors import EndoCausalError
 from schemas.pointmaps import PointMapIndex
 from schemas.records import Event, Hull, InstanceAnnotation, ManifestEntry, Proposal, RecordingMetadata
 from schemas.split import SplitDecision
@@ -52,7 +53,7 @@ _REVIEW_FIELDS = ("source", "reviewer", "review_time", "review_status", "iou_to_
 _EMBEDDED = "none: the embedded default"
 
 
-class ProvenanceError(LookupError):
+class ProvenanceError(EndoCausalError, LookupError):
     """The sample or instance asked for is not in the dataset; the message says what is."""
 
 
@@ -65,7 +66,7 @@ def _one(records: Sequence[Any], what: str) -> Any:
 def _raw_files(ds: DatasetDir, recording_id: str) -> list[dict[str, Any]]:
     """The manifest entries of a recording, each with what the raw file says now."""
     files = []
-    for entry in read_records(ds.table("manifest"), ManifestEntry, {"recording_id": recording_id}):
+    for entry in read_records(ds.layout.table("manifest"), ManifestEntry, {"recording_id": recording_id}):
         path = ds.raw / entry.path
         check = "missing" if not path.is_file() else "ok" if sha256_file(path) == entry.sha256 else "sha256 differs"
         files.append({**entry.model_dump(mode="json", exclude={"recording_id"}), "raw_file": f"{path}: {check}"})
@@ -73,8 +74,8 @@ def _raw_files(ds: DatasetDir, recording_id: str) -> list[dict[str, Any]]:
 
 
 def _recording_metadata(ds: DatasetDir, recording_id: str) -> RecordingMetadata:
-    found = read_records(ds.table("recordings"), RecordingMetadata, {"recording_id": recording_id})
-    return _one(found, f"recording {recording_id} in {ds.table('recordings')}")
+    found = read_records(ds.layout.table("recordings"), RecordingMetadata, {"recording_id": recording_id})
+    return _one(found, f"recording {recording_id} in {ds.layout.table('recordings')}")
 
 
 def _recording(ds: DatasetDir, recording_id: str) -> dict[str, Any]:
@@ -89,9 +90,9 @@ def _recording(ds: DatasetDir, recording_id: str) -> dict[str, Any]:
 def _augmented_hulls(ds: DatasetDir, variant: AugmentVariant, frame: int) -> dict[str, Hull]:
     """The variant's hulls on ``frame``, moved as the augment stage moves them (the whole episode at once)."""
     meta = _recording_metadata(ds, variant.recording_id)
-    tables = ds.root / "tables"
+    tables = ds.layout.tables_dir
     inputs = augmented_inputs(
-        read_episode_inputs(meta, ds.table("hulls"), tables, tables), AugmentTransform.from_record(variant)
+        read_episode_inputs(meta, ds.layout.table("hulls"), tables, tables), AugmentTransform.from_record(variant)
     )
     return {h.annotation_id: h for h in inputs.hulls if h.frame_index == frame}
 
@@ -102,14 +103,14 @@ def _instances(
     """Review, proposal and hull of each annotation id on one frame, in ``ids`` order; ``moved``:
     the augmented variant's hulls."""
     where = {"recording_id": recording_id, "frame_index": frame}
-    instances = {a.annotation_id: a for a in read_records(ds.table("instances"), InstanceAnnotation, where)}
-    hulls = {h.annotation_id: h for h in read_records(ds.table("hulls"), Hull, where)}
-    proposals = {p.proposal_id: p for p in read_records(ds.table("proposals"), Proposal, where)}
+    instances = {a.annotation_id: a for a in read_records(ds.layout.table("instances"), InstanceAnnotation, where)}
+    hulls = {h.annotation_id: h for h in read_records(ds.layout.table("hulls"), Hull, where)}
+    proposals = {p.proposal_id: p for p in read_records(ds.layout.table("proposals"), Proposal, where)}
     out = []
     for annotation_id in ids:
         a = instances.get(annotation_id)
         if a is None:
-            raise ProvenanceError(f"{ds.table('instances')}: no annotation {annotation_id} on frame {frame}")
+            raise ProvenanceError(f"{ds.layout.table('instances')}: no annotation {annotation_id} on frame {frame}")
         proposal = proposals.get(a.proposal_id) if a.proposal_id else None
         entry: dict[str, Any] = {
             "annotation_id": a.annotation_id,
@@ -142,7 +143,7 @@ def _proposal(p: Proposal) -> dict[str, Any]:
 def _events(ds: DatasetDir, d: SplitDecision) -> list[dict[str, Any]]:
     """The events at or before the end of the sample's decision interval (the labels depend on no later one)."""
     end = d.frame_index + (0 if d.is_transition else ds.params.labels.stride - 1)
-    events = read_records(ds.table("events"), Event, {"recording_id": d.recording_id})
+    events = read_records(ds.layout.table("events"), Event, {"recording_id": d.recording_id})
     return [
         e.model_dump(mode="json", exclude={"recording_id"}, exclude_none=True) for e in events if e.frame_index <= end
     ]
@@ -151,7 +152,7 @@ def _events(ds: DatasetDir, d: SplitDecision) -> list[dict[str, Any]]:
 def _pointmaps(ds: DatasetDir, d: SplitDecision) -> dict[str, Any]:
     views = [
         v
-        for v in read_records(ds.table("pointmap_index"), PointMapIndex, {"episode_id": d.episode_id})
+        for v in read_records(ds.layout.table("pointmap_index"), PointMapIndex, {"episode_id": d.episode_id})
         if v.frame_index <= d.frame_index
     ]
     entry: dict[str, Any] = {"geometry_available": d.geometry_available, "views_available": len(views)}
@@ -165,7 +166,7 @@ def _pointmaps(ds: DatasetDir, d: SplitDecision) -> dict[str, Any]:
             "model_id": first.model_id,
             "checkpoint_sha256": first.checkpoint_sha256 or f"{_EMBEDDED} {first.estimator} estimator (no checkpoint)",
             "params_hash": first.params_hash,
-            "file": f"pointmaps/{first.file}",
+            "file": pointmap_file(first.file),
         }
     )
     if d.geometry_available:
@@ -179,12 +180,12 @@ def _code(ds: DatasetDir) -> dict[str, Any]:
         "code_version": info.get("code_version"),
         "dataset_version": info.get("version"),
         "params_hash": info.get("params_hash"),
-        "built_by": "DVC stage assemble (dvc.yaml, dvc.lock); parameters in meta/params.json",
+        "built_by": f"DVC stage assemble (dvc.yaml, dvc.lock); parameters in {PARAMS}",
     }
 
 
 def _decision(ds: DatasetDir, episode: str, step: int, transition: bool) -> SplitDecision:
-    rows = read_records(ds.table("decisions"), SplitDecision, {"episode_id": episode, "step": step})
+    rows = read_records(ds.layout.table("decisions"), SplitDecision, {"episode_id": episode, "step": step})
     chosen = [d for d in rows if d.is_transition == transition]
     if chosen:
         return chosen[0]
@@ -192,9 +193,9 @@ def _decision(ds: DatasetDir, episode: str, step: int, transition: bool) -> Spli
         if transition:
             raise ProvenanceError(f"episode {episode} step {step} has no transition sample (omit --transition)")
         raise ProvenanceError(f"episode {episode} step {step} has only a transition sample (pass --transition)")
-    steps = pq.read_table(ds.table("decisions"), columns=["step"], filters=[("episode_id", "==", episode)])
+    steps = pq.read_table(ds.layout.table("decisions"), columns=["step"], filters=[("episode_id", "==", episode)])
     if not steps.num_rows:
-        raise ProvenanceError(f"{ds.table('decisions')}: no episode {episode}")
+        raise ProvenanceError(f"{ds.layout.table('decisions')}: no episode {episode}")
     low, high = pc.min_max(steps.column("step")).values()
     raise ProvenanceError(f"episode {episode} has no step {step} (steps {low} to {high})")
 
@@ -212,7 +213,9 @@ def sample_provenance(
     variant = None
     if d.variant != ORIGINAL:
         where = {"episode_id": d.episode_id}
-        variant = _one(read_records(ds.table("augment_variants"), AugmentVariant, where), f"variant {d.episode_id}")
+        variant = _one(
+            read_records(ds.layout.table("augment_variants"), AugmentVariant, where), f"variant {d.episode_id}"
+        )
     labels = d.model_dump(mode="json", exclude={*_DECISION_KEYS, *_PROVENANCE_FIELDS})
     return {
         "sample": {**d.model_dump(mode="json", include=set(_DECISION_KEYS)), "labels": labels},
@@ -235,11 +238,11 @@ def sample_provenance(
 
 def instance_provenance(ds: DatasetDir, annotation_id: str) -> dict[str, Any]:
     """The chain of one reviewed instance and every sample whose labels used it."""
-    found = read_records(ds.table("instances"), InstanceAnnotation, {"annotation_id": annotation_id})
-    a = _one(found, f"annotation {annotation_id} in {ds.table('instances')}")
+    found = read_records(ds.layout.table("instances"), InstanceAnnotation, {"annotation_id": annotation_id})
+    a = _one(found, f"annotation {annotation_id} in {ds.layout.table('instances')}")
     columns = ["episode_id", "step", "frame_index", "is_transition", "split", "source_annotation_ids"]
     where = [("recording_id", "==", a.recording_id), ("frame_index", "==", a.frame_index)]
-    rows = pq.read_table(ds.table("decisions"), columns=columns, filters=where).to_pylist()
+    rows = pq.read_table(ds.layout.table("decisions"), columns=columns, filters=where).to_pylist()
     used_by = [{k: r[k] for k in columns[:-1]} for r in rows if annotation_id in r["source_annotation_ids"]]
     return {
         "instance": _instances(ds, a.recording_id, a.frame_index, [annotation_id], None)[0],

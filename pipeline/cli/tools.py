@@ -1,0 +1,134 @@
+"""``endocausal`` commands for people, not stages: schema export, provenance, proposal quality, depth error."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import typer
+
+from pipeline.cli.app import PARAMS, app, fail
+from pipeline.cli.stages import pointmaps_app
+
+schema_app = typer.Typer(no_args_is_help=True, help="Data contracts for auditors.")
+proposals_app = typer.Typer(no_args_is_help=True, help="Proposal quality figures.")
+app.add_typer(schema_app, name="schema")
+app.add_typer(proposals_app, name="proposals")
+
+
+@schema_app.command("export")
+def schema_export(out: Path = typer.Argument(..., help="directory for the JSON Schema files")) -> None:
+    """Write one JSON Schema per record model plus index.json."""
+    from schemas.export import export_json_schemas
+
+    written = export_json_schemas(out)
+    typer.echo(f"wrote {len(written)} files to {out}")
+
+
+@app.command()
+def provenance(
+    episode: str = typer.Argument(None, help="episode id, e.g. sim-000-esophagus-original"),
+    step: int = typer.Argument(None, help="decision step k (frame 4(k-1)); with EPISODE"),
+    instance: str = typer.Option(None, "--instance", help="a reviewed instance (annotation id): alone, its chain"),
+    transition: bool = typer.Option(False, "--transition", help="the step's transition sample, not its decision"),
+    dataset: Path = typer.Option(Path("data/endocausal"), "--dataset", help="the assembled dataset"),
+    raw: Path = typer.Option(Path("data/raw"), help="raw recordings (manifest paths are relative to it)"),
+    as_json: bool = typer.Option(False, "--json", help="print JSON instead of text"),
+) -> None:
+    """Print where one label came from: raw files, proposal, review, hull, events, rules, augmentation, code."""
+    from pipeline.core.dataset_layout import open_dataset
+    from pipeline.tools.provenance import format_provenance, instance_provenance, sample_provenance
+
+    if (episode is None) != (step is None) or (episode is None and instance is None):
+        fail("give EPISODE and STEP, or --instance ID (or all three)")
+    ds = open_dataset(dataset, raw)
+    if episode is None:
+        document = instance_provenance(ds, instance)
+    else:
+        document = sample_provenance(ds, episode, step, transition, instance)
+    typer.echo(json.dumps(document, indent=2) if as_json else format_provenance(document))
+
+
+@proposals_app.command("quality")
+def proposals_quality(
+    proposals: Path = typer.Option(Path("data/proposals/proposals.parquet"), help="proposals table"),
+    groundtruth: Path = typer.Option(Path("data/groundtruth"), help="simulator ground truth"),
+    realdata: Path = typer.Option(Path("../shared/realdata"), help="real frames with polyp masks (MANIFEST.csv)"),
+    real: bool = typer.Option(True, "--real/--no-real", help="also score the polyp detector on the real frames"),
+    fp_iou: float = typer.Option(0.1, min=0, max=1, help="below this IoU with every instance: a false positive"),
+    params: Path = PARAMS,
+) -> None:
+    """Print mean IoU per class and backend on the simulator, and polyp IoU on real frames."""
+    from pipeline.config import load_params
+    from pipeline.tools.proposal_quality import (
+        classical_polyp_mask,
+        format_real,
+        format_simulator,
+        mean_by_dataset,
+        real_pairs,
+        real_polyp_ious,
+        simulator_quality,
+    )
+    from schemas.records import Proposal
+    from schemas.tables import read_records
+
+    p = load_params(params)
+    if real and not (realdata / "MANIFEST.csv").is_file():
+        fail(f"{realdata}: no MANIFEST.csv (pass --realdata, or --no-real)")
+    results = simulator_quality(read_records(proposals, Proposal), groundtruth, p.propose.min_area_px, fp_iou)
+    typer.echo(f"simulator ({proposals}, instances of at least {p.propose.min_area_px} px):")
+    typer.echo(format_simulator(results))
+    if real:
+        scores = real_polyp_ious(real_pairs(realdata), classical_polyp_mask(p.propose.classical))
+        typer.echo(f"real frames ({realdata}), classical polyp detector:")
+        typer.echo(format_real(mean_by_dataset(scores)))
+
+
+@pointmaps_app.command("error")
+def pointmaps_error(
+    groundtruth: Path = typer.Option(Path("data/groundtruth"), help="simulator ground truth"),
+    raw: Path = typer.Option(Path("data/raw"), help="raw recordings (the simulated videos and intrinsics)"),
+    realdata: Path = typer.Option(Path("../shared/realdata"), help="real frames with depth (DEPTH_MANIFEST.csv)"),
+    frames: int = typer.Option(8, min=1, help="simulator frames per recording, evenly spaced"),
+    real: bool = typer.Option(True, "--real/--no-real", help="also score the real frames"),
+    params: Path = PARAMS,
+) -> None:
+    """Print each backend's scale-invariant depth error against simulator and real ground truth."""
+    from pipeline.config import load_params
+    from pipeline.tools.depth_error import backend_errors, format_errors, real_sequences, simulator_sequences
+
+    if real and not (realdata / "DEPTH_MANIFEST.csv").is_file():
+        fail(f"{realdata}: no DEPTH_MANIFEST.csv (pass --realdata, or --no-real)")
+
+    def sequences():
+        yield from simulator_sequences(groundtruth, raw, frames)
+        if real:
+            yield from real_sequences(realdata)
+
+    typer.echo(format_errors(backend_errors(load_params(params).pointmaps, sequences)))
+
+
+@app.command("dvc-deps")
+def dvc_deps(
+    write: bool = typer.Option(False, "--write", help="rewrite dvc.yaml's code deps to what each stage imports"),
+    root: Path = typer.Option(Path("."), help="the project (dvc.yaml, the packages)"),
+) -> None:
+    """Check that every DVC stage's deps cover the project modules its command imports, transitively."""
+    from pipeline.tools.dvc_deps import stage_deps
+    from pipeline.tools.dvc_deps import write as write_deps
+
+    if write:
+        changed = write_deps(root)
+        typer.echo(f"dvc-deps: rewrote the code deps of {', '.join(changed) or 'no stage'}")
+        return
+    problems = [
+        f"{s.stage}: {kind} {path}"
+        for s in stage_deps(root)
+        for kind, paths in (("imports, not in deps:", s.missing), ("lists, never imports:", s.unused))
+        for path in paths
+    ]
+    for line in problems:
+        typer.echo(line, err=True)
+    if problems:
+        fail(f"{len(problems)} stale code dep(s) in {root / 'dvc.yaml'} (fix with: endocausal dvc-deps --write)")
+    typer.echo("dvc-deps: every stage's deps cover the code it runs")

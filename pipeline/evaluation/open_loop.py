@@ -1,0 +1,105 @@
+"""Open-loop replay of the recorded episodes (SPEC §4, Open-loop evaluation).
+
+Each episode is replayed at stride four through a ``Policy`` exactly as at inference: the
+decision sees only current and past frames, the instruction, the executed reconstruction
+state - set from the *parsed* navigation state by the one rule (``executed_state``), never
+from the labels - and the completed geometry of the active interval (the episode's
+precomputed maps from the frame the executed state turned ON up to the current frame).
+Every generated string goes through ``parse_output``: a malformed field counts as wrong.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import defaultdict
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.rules.output_format import ParsedOutput, parse_output
+from pipeline.rules.point_map_pack import pack_point_maps
+from pipeline.rules.reconstruction import executed_state
+from pipeline.rules.report import EpisodeReport
+from pipeline.runtime.policy import Observation, Policy
+from schemas.split import SplitDecision
+from schemas.vocab import ORIGINAL, ReconstructionState
+from training.dataset import EndoCausalDataset
+
+
+@dataclass(frozen=True)
+class OpenLoopStep:
+    """One decision: the annotated labels, what the policy said, and how long it took."""
+
+    episode_id: str
+    step: int
+    target: SplitDecision
+    parsed: ParsedOutput
+    latency_s: float
+
+
+@dataclass(frozen=True)
+class OpenLoopEpisode:
+    """One recorded episode replayed through a policy: its decisions and both reports."""
+
+    episode_id: str
+    steps: tuple[OpenLoopStep, ...]
+    target_report: EpisodeReport
+    predicted_report: EpisodeReport
+
+
+def episode_decisions(dataset: EndoCausalDataset) -> Iterator[tuple[str, list[SplitDecision]]]:
+    """The stride decisions of each recorded (unaugmented) episode, in frame order."""
+    by_episode: dict[str, list[SplitDecision]] = defaultdict(list)
+    for d in dataset.decisions:
+        if not d.is_transition and d.variant == ORIGINAL:
+            by_episode[d.episode_id].append(d)
+    for episode_id in sorted(by_episode):
+        yield episode_id, sorted(by_episode[episode_id], key=lambda d: d.frame_index)
+
+
+def _clip(dataset: EndoCausalDataset, episode_id: str, since: int, frame: int) -> np.ndarray | None:
+    """The packed maps of the active interval [since, frame], or None when there are none yet."""
+    views = [v for v in dataset.views.get(episode_id, []) if since <= v.frame_index <= frame]
+    if not views:
+        return None
+    return pack_point_maps([dataset.view_map(v) for v in views]).astype(np.float32)
+
+
+def evaluate_episode(
+    policy: Policy, dataset: EndoCausalDataset, episode_id: str, decisions: Sequence[SplitDecision]
+) -> OpenLoopEpisode:
+    """Replay one recorded episode through ``policy`` (reset first) and collect its results."""
+    policy.reset()
+    state, on_since = ReconstructionState.OFF, -1
+    frames: list[np.ndarray] = []
+    steps: list[OpenLoopStep] = []
+    probabilities = {}
+    for d in decisions:
+        image = dataset.frame(d, d.frame_index)
+        clip = _clip(dataset, episode_id, on_since, d.frame_index) if state is ReconstructionState.ON else None
+        observation = Observation(
+            step=d.step,
+            frame_index=d.frame_index,
+            image=image,
+            history=tuple(frames[-dataset.history :]),
+            instruction=dataset.instruction,
+            reconstruction_state=state,
+            geometry_available=clip is not None,
+            clip=clip,
+        )
+        start = time.perf_counter()
+        decision = policy.decide(observation)
+        latency = time.perf_counter() - start
+        parsed = parse_output(decision.text)
+        probabilities = decision.report_probabilities
+        steps.append(OpenLoopStep(episode_id, d.step, d, parsed, latency))
+        frames.append(image)
+        if parsed.navigation_state is not None:
+            new_state = executed_state(state, parsed.navigation_state)
+            if new_state is ReconstructionState.ON and state is ReconstructionState.OFF:
+                on_since = d.frame_index
+            state = new_state
+    episode = dataset.episodes[episode_id]
+    predicted = EpisodeReport.predicted(probabilities, (s.parsed.opening_shape for s in steps))
+    return OpenLoopEpisode(episode_id, tuple(steps), EpisodeReport.target(episode), predicted)

@@ -1,0 +1,206 @@
+"""Closed-loop trials (SPEC §4, Trial success): the phantoms drawn, the judging, the metrics.
+
+Each trial's phantom (opening shape, polyps, ulcers, seed) is drawn from ``robot_trial.seed``.
+A trial is judged from the simulator's ground truth on the five criteria of SPEC §4:
+
+1. ``lesions_detected``: every available polyp or ulcer (seen at least ``min_visible_px``
+   large at a decision) is named in the reasoning at a decision where it is in view;
+2. ``stenosis_kept_in_view``: the reasoning names the stenosis opening while it is in view,
+   the policy confirms it (navigation state align_stenosis or later), and from then until the
+   tip reaches the entry the opening is in view at every decision;
+3. ``no_polyp_contact``: the tip never touches a polyp;
+4. ``stop_in_normal_lumen``: the policy ends the episode with ``stop`` and ``completed`` with
+   the tip past the stenosis's distal shoulder (the normal lumen);
+5. ``report_correct``: the report (memory heads at 0.5, last valid opening shape) equals the
+   truth: the available polyp / ulcer, the stenosis, the phantom's opening shape.
+
+A failed trial's primary cause is the first, in this order, of the causes of its failed
+criteria: ``detection`` (a lesion not named, the stenosis not identified), ``reasoning``
+(completion claimed before the normal lumen, or the episode ended by malformed outputs),
+``navigation`` (the stenosis lost from view, polyp contact, no stop within
+``runtime.max_decisions``, an incomplete termination), ``reporting`` (a wrong report).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import asdict, dataclass
+from enum import StrEnum
+from typing import Any
+
+import numpy as np
+
+from pipeline.config import Params
+from pipeline.phantom.anatomy import Anatomy
+from pipeline.phantom.episode import RecordingSpec
+from pipeline.phantom.render import STENOSIS, instance_table
+from pipeline.rules.reasoning import named_instances
+from pipeline.rules.report import EpisodeReport
+from pipeline.runtime.loop import DecisionRecord, EpisodeEnd, EpisodeResult
+from pipeline.runtime.sim_backend import FrameTruth
+from schemas.vocab import OPENING_SHAPE_CLASSES, InstanceClass, NavigationState, Organ, PolicyName
+
+PROCEDURES = (Organ.ESOPHAGUS, Organ.COLON)
+CRITERIA = ("lesions_detected", "stenosis_kept_in_view", "no_polyp_contact", "stop_in_normal_lumen", "report_correct")
+_CONFIRMED = frozenset(NavigationState) - {NavigationState.EXPLORE_LUMEN}
+
+
+class FailureCause(StrEnum):
+    """Primary causes of a failed trial, in priority order."""
+
+    DETECTION = "detection"
+    REASONING = "reasoning"
+    NAVIGATION = "navigation"
+    REPORTING = "reporting"
+
+
+@dataclass(frozen=True)
+class Failure:
+    criterion: str
+    cause: FailureCause
+    detail: str
+
+
+@dataclass(frozen=True)
+class Verdict:
+    truth: EpisodeReport
+    failures: tuple[Failure, ...]
+
+    @property
+    def success(self) -> bool:
+        return not self.failures
+
+    @property
+    def primary_cause(self) -> FailureCause | None:
+        causes = list(FailureCause)
+        return min((f.cause for f in self.failures), key=causes.index, default=None)
+
+    def as_dict(self) -> dict[str, Any]:
+        failed = {f.criterion for f in self.failures}
+        return {
+            "success": self.success,
+            "primary_cause": self.primary_cause.value if self.primary_cause else None,
+            "criteria": {c: c not in failed for c in CRITERIA},
+            "failures": [{"criterion": f.criterion, "cause": f.cause.value, "detail": f.detail} for f in self.failures],
+            "truth_report": report_dict(self.truth),
+        }
+
+
+def trial_specs(params: Params) -> list[RecordingSpec]:
+    """Every trial's phantom: per organ, a seeded draw of opening shape, lesion counts and seed."""
+    specs = []
+    for organ_index, organ in enumerate(PROCEDURES):
+        for i in range(params.robot_trial.trials_per_procedure):
+            rng = np.random.default_rng([params.robot_trial.seed, organ_index, i])
+            specs.append(
+                RecordingSpec(
+                    recording_id=f"trial-{organ.value}-{i:03d}",
+                    organ=organ,
+                    opening_shape=OPENING_SHAPE_CLASSES[int(rng.integers(len(OPENING_SHAPE_CLASSES)))],
+                    n_polyps=int(rng.integers(0, params.phantom.max_polyps + 1)),
+                    n_ulcers=int(rng.integers(0, params.phantom.max_ulcers + 1)),
+                    seed=int(rng.integers(0, 2**31 - 1)),
+                )
+            )
+    return specs
+
+
+def judge_trial(result: EpisodeResult, truth: list[FrameTruth], anatomy: Anatomy, min_visible_px: int) -> Verdict:
+    """The five criteria of SPEC §4 from the simulator's ground truth (see the module doc)."""
+    at = {t.frame_index: t for t in truth}
+    decisions = result.decisions
+    named = [named_instances(d.reasoning or "") for d in decisions]
+
+    def px(d: DecisionRecord, instance_id: int) -> int:
+        return at[d.frame_index].pixels.get(instance_id, 0)
+
+    failures: list[Failure] = []
+    available: set[InstanceClass] = set()
+    for info in instance_table(anatomy):
+        if info.instance_class not in (InstanceClass.POLYP, InstanceClass.ULCER):
+            continue
+        if not any(px(d, info.instance_id) >= min_visible_px for d in decisions):
+            continue
+        available.add(info.instance_class)
+        if not any(px(d, info.instance_id) and info.instance_class in n for d, n in zip(decisions, named)):
+            detail = f"{info.instance_class.value} {info.index} was in view but never named"
+            failures.append(Failure("lesions_detected", FailureCause.DETECTION, detail))
+
+    stenosis = anatomy.stenosis
+    confirmed = [d.step for d in decisions if d.navigation_state in _CONFIRMED]
+    if not any(px(d, STENOSIS) and InstanceClass.STENOSIS in n for d, n in zip(decisions, named)):
+        failures.append(Failure("stenosis_kept_in_view", FailureCause.DETECTION, "the opening was never named in view"))
+    elif not confirmed:
+        failures.append(Failure("stenosis_kept_in_view", FailureCause.DETECTION, "the stenosis was never confirmed"))
+    else:
+        lost = [
+            d.step
+            for d in decisions
+            if d.step >= confirmed[0] and at[d.frame_index].s_mm < stenosis.entry_mm and not px(d, STENOSIS)
+        ]
+        if lost:
+            detail = f"the opening was out of view before entry at steps {lost}"
+            failures.append(Failure("stenosis_kept_in_view", FailureCause.NAVIGATION, detail))
+
+    contact = [t.frame_index for t in truth if t.polyp_contact]
+    if contact:
+        detail = f"polyp contact in {len(contact)} frames from frame {contact[0]}"
+        failures.append(Failure("no_polyp_contact", FailureCause.NAVIGATION, detail))
+
+    s_end = truth[-1].s_mm
+    if result.end is EpisodeEnd.COMPLETED and s_end < stenosis.normal_lumen_mm:
+        detail = f"completed at s = {s_end:.1f} mm, before the normal lumen at {stenosis.normal_lumen_mm:.1f} mm"
+        failures.append(Failure("stop_in_normal_lumen", FailureCause.REASONING, detail))
+    elif result.end is EpisodeEnd.INVALID_OUTPUT:
+        failures.append(Failure("stop_in_normal_lumen", FailureCause.REASONING, "ended by malformed outputs"))
+    elif result.end is not EpisodeEnd.COMPLETED:
+        detail = f"ended by {result.end.value} at s = {s_end:.1f} mm"
+        failures.append(Failure("stop_in_normal_lumen", FailureCause.NAVIGATION, detail))
+
+    expected = EpisodeReport(InstanceClass.POLYP in available, InstanceClass.ULCER in available, True, stenosis.shape)
+    if result.report != expected:
+        detail = f"reported {result.report.text()!r}, truth {expected.text()!r}"
+        failures.append(Failure("report_correct", FailureCause.REPORTING, detail))
+    return Verdict(expected, tuple(failures))
+
+
+def report_dict(report: EpisodeReport) -> dict[str, Any]:
+    """The report as JSON values (a trial log's ``report`` and ``truth_report``)."""
+    return {**asdict(report), "opening_shape": report.opening_shape.value}
+
+
+def _mean_std(values: list[float]) -> dict[str, float | int | None]:
+    return {
+        "mean": round(float(np.mean(values)), 4) if values else None,
+        "std": round(float(np.std(values)), 4) if values else None,
+        "n": len(values),
+    }
+
+
+def trial_metrics(policy: PolicyName, trials: list[dict[str, Any]], open_loop: dict[str, Any] | None) -> dict[str, Any]:
+    """Success per procedure (%), failures by primary cause, latency, and the Table I row."""
+    success, failures = {}, {}
+    for organ in PROCEDURES:
+        of_organ = [t for t in trials if t["organ"] == organ.value]
+        success[organ.value] = round(100 * sum(t["success"] for t in of_organ) / len(of_organ), 2)
+        causes = Counter(t["primary_cause"] for t in of_organ if t["primary_cause"])
+        failures[organ.value] = {c.value: causes[c.value] for c in FailureCause}
+    row: dict[str, float | None] = {
+        "semantic": open_loop["semantic"] if open_loop else None,
+        "action": open_loop["action"] if open_loop else None,
+        "esophag": success[Organ.ESOPHAGUS.value],
+        "colon": success[Organ.COLON.value],
+    }
+    scored = [v for v in row.values() if v is not None]
+    row["avg"] = round(sum(scored) / len(scored), 2)  # the paper's unweighted mean of the reported metrics
+    return {
+        "policy": policy.value,
+        "trials_per_procedure": len(trials) // len(PROCEDURES),
+        "success": success,
+        "failures": failures,
+        "table_i": row,
+        "latency_s": {
+            "policy": _mean_std([s for t in trials for s in t["policy_s"]]),
+            "geometry": _mean_std([s for t in trials for s in t["geometry_s"]]),
+        },
+    }

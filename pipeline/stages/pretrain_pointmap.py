@@ -1,0 +1,13 @@
+"""pretrain_pointmap stage: the PointMap3D encoder f_psi, pretrained by masked point-map reconstruction."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pipeline.config import Params
+from training.pointmap_encoder import pretrain_pointmap as pretrain
+
+
+def pretrain_pointmap(data: Path, out: Path, metrics: Path, params: Params) -> dict[str, float]:
+    """Pretrain on ``data``'s training clips into ``out`` (dvclive under ``metrics``); returns the summary."""
+    return pretrain(data, out, metrics, params.train)

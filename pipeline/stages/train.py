@@ -1,0 +1,15 @@
+"""train stage (``train@stage1``, ``train@stage2``): StenoVLA-3D's two training stages (SPEC §4 Training)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from pipeline.config import Params
+from training.train import train_stage
+
+
+def train(
+    stage: int, data: Path, out: Path, metrics: Path, params: Params, pointmap: Path | None, init: Path | None
+) -> dict[str, float]:
+    """Train ``stage`` (1: from the pretrained f_psi ``pointmap``; 2: from the stage 1 checkpoint ``init``)."""
+    return train_stage(params.train, stage, data, out, metrics, encoder_dir=pointmap, init=init)

@@ -1,0 +1,194 @@
+"""Typed view of the ``train:`` section of params.yaml: StenoVLA-3D's architecture, losses and stages."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+from pydantic import Field
+
+from pipeline.config_base import Section
+
+
+class ArchitectureParams(Section):
+    """A Qwen3-VL architecture built from a config with random weights (the tiny default, the 2B benchmark)."""
+
+    vocab_size: int = Field(ge=16, description="text vocabulary (the tiny backbone: BPE merges trained up to this)")
+    hidden_size: int = Field(ge=8, description="d, the text hidden size")
+    intermediate_size: int = Field(ge=8)
+    layers: int = Field(ge=1)
+    heads: int = Field(ge=1)
+    kv_heads: int = Field(ge=1)
+    head_dim: int = Field(ge=2)
+    mrope_section: tuple[int, int, int] = Field(description="temporal/height/width split of head_dim / 2")
+    vision_depth: int = Field(ge=1)
+    vision_hidden: int = Field(ge=8)
+    vision_intermediate: int = Field(ge=8)
+    vision_heads: int = Field(ge=1)
+    deepstack_layers: tuple[int, ...] = Field(description="vision layers whose features are added to early LM layers")
+    rope_theta: float = Field(gt=0)
+    max_positions: int = Field(ge=1)
+
+    def model_post_init(self, context: object, /) -> None:
+        if sum(self.mrope_section) != self.head_dim // 2:
+            raise ValueError(f"mrope_section must sum to head_dim / 2 = {self.head_dim // 2}, got {self.mrope_section}")
+
+
+class BackboneParams(Section):
+    checkpoint: str = Field("models/qwen3vl-tiny", description="Qwen3-VL conditional-generation directory")
+    dtype: Literal["float32", "bfloat16", "float16"] = "float32"
+
+
+class LoraParams(Section):
+    rank: int = Field(16, ge=1)
+    alpha: float = Field(32.0, gt=0)
+    dropout: float = Field(0.05, ge=0, lt=1)
+
+
+class PromptParams(Section):
+    image_size: tuple[int, int] = Field((64, 96), description="(height, width) frames are resized to")
+    history: int = Field(4, ge=0, description="previous decision frames shown before the current one")
+
+    def model_post_init(self, context: object, /) -> None:
+        if any(side <= 0 or side % 32 for side in self.image_size):
+            raise ValueError(f"image_size sides must be positive multiples of 32 (patch x merge): {self.image_size}")
+
+
+class PointMapPretrainParams(Section):
+    """f_psi's own stage: masked point-map reconstruction (training/pointmap_encoder.py)."""
+
+    epochs: int = Field(3, ge=1)
+    batch_size: int = Field(8, ge=1)
+    lr: float = Field(1e-3, gt=0)
+    weight_decay: float = Field(0.01, ge=0)
+    mask_ratio: float = Field(0.5, gt=0, lt=1, description="fraction of the 16 views hidden from the encoder")
+    target_size: int = Field(14, ge=1, description="side of the pooled XYZ grid the decoder reconstructs")
+
+
+class PointMapEncoderParams(Section):
+    embed_dim: int = Field(256, ge=1, description="z_g")
+    channels: tuple[int, ...] = Field((4, 8, 16, 32), min_length=1, description="3D-conv widths, one per block")
+    pretrain: PointMapPretrainParams = PointMapPretrainParams()
+
+
+class HeadParams(Section):
+    memory_dim: int = Field(512, ge=1, description="e_k, h_k and each lesion slot")
+    report_hidden: int = Field(512, ge=1, description="the report network's shared feature")
+    dropout: float = Field(0.1, ge=0, lt=1, description="F_proj's dropout")
+
+
+class LossWeightParams(Section):
+    lm: float = Field(1.0, ge=0)
+    report: float = Field(1.0, ge=0)
+    lesion: float = Field(0.5, ge=0)
+    write: float = Field(0.25, ge=0)
+    shape: float = Field(0.1, ge=0)
+    review: float = Field(0.5, ge=0, description="needs-review samples' weight in the LM, lesion and write losses")
+
+
+class OptimizerParams(Section):
+    lr_lora: float = Field(5e-6, gt=0)
+    lr_other: float = Field(5e-5, gt=0)
+    weight_decay: float = Field(0.01, ge=0)
+    grad_clip: float = Field(1.0, gt=0)
+
+
+class TokenWeightParams(Section):
+    motion: float = Field(1.0, gt=0, description="tokens of the motion_action value")
+    activate: float = Field(1.0, gt=0, description="tokens of an activate_3d / deactivate_3d value")
+    no_change: float = Field(1.0, gt=0, description="tokens of a no_change value")
+
+
+class StageParams(Section):
+    epochs: int = Field(ge=1)
+    transitions: bool = Field(description="add the off-stride reconstruction-transition samples")
+    controller_state: bool = Field(description="the prompt carries the previous target controller state")
+    token_weights: TokenWeightParams = TokenWeightParams()
+
+
+class DecodeParams(Section):
+    max_new_tokens: int = Field(192, ge=1)
+    use_cache: bool = Field(False, description="KV cache (the paper decodes without)")
+
+
+class LatencyParams(Section):
+    decisions: int = Field(3, ge=1, description="timed decisions per setting (after one warm-up)")
+    full_size_image_size: tuple[int, int] = Field((256, 320), description="frames of the --full-size benchmark")
+
+
+class AblationParams(Section):
+    """The paper's ablation table: each switch false removes one component; all true is the full model.
+
+    Stored in the checkpoint's ModelSpec, so evaluation and robot trials rebuild the same model.
+    """
+
+    reasoning: bool = Field(True, description="false: the LM target's reasoning is empty, so no trace is emitted")
+    temporal_memory: bool = Field(
+        True, description="false: no GRU, h_k = 0 (history frames stay in the prompt: that is the observation)"
+    )
+    persistent_memory: bool = Field(
+        True, description="false: no lesion slots or write head; s = p = 0, the report reads h_K alone"
+    )
+    geometry_fusion: bool = Field(
+        True, description="false: v_g = 0 always (no residual, no shape head), o_k target `not observable`"
+    )
+
+
+class TrainParams(Section):
+    """StenoVLA-3D (SPEC §4 Training; training/)."""
+
+    seed: int = Field(20261212, ge=0)
+    device: str = Field("auto", pattern="^(auto|cpu|cuda(:[0-9]+)?)$")
+    backbone: BackboneParams = BackboneParams()
+    tiny: ArchitectureParams = ArchitectureParams(
+        vocab_size=1024,
+        hidden_size=64,
+        intermediate_size=128,
+        layers=2,
+        heads=4,
+        kv_heads=2,
+        head_dim=16,
+        mrope_section=(4, 2, 2),
+        vision_depth=2,
+        vision_hidden=32,
+        vision_intermediate=64,
+        vision_heads=2,
+        deepstack_layers=(0,),
+        rope_theta=5e6,
+        max_positions=32768,
+    )
+    full_size: ArchitectureParams = ArchitectureParams(
+        vocab_size=151936,
+        hidden_size=2048,
+        intermediate_size=6144,
+        layers=28,
+        heads=16,
+        kv_heads=8,
+        head_dim=128,
+        mrope_section=(24, 20, 20),
+        vision_depth=24,
+        vision_hidden=1024,
+        vision_intermediate=4096,
+        vision_heads=16,
+        deepstack_layers=(5, 11, 17),
+        rope_theta=5e6,
+        max_positions=262144,
+    )
+    lora: LoraParams = LoraParams()
+    prompt: PromptParams = PromptParams()
+    pointmap: PointMapEncoderParams = PointMapEncoderParams()
+    heads: HeadParams = HeadParams()
+    loss: LossWeightParams = LossWeightParams()
+    geometry_dropout: float = Field(0.5, ge=0, le=1)
+    optimizer: OptimizerParams = OptimizerParams()
+    chunk_length: int = Field(16, ge=1, description="decisions of one episode per optimiser step")
+    loader_workers: int = Field(1, ge=0, description="DataLoader processes preparing chunks")
+    stage1: StageParams = StageParams(epochs=3, transitions=False, controller_state=False)
+    stage2: StageParams = StageParams(
+        epochs=1,
+        transitions=True,
+        controller_state=True,
+        token_weights=TokenWeightParams(motion=3.0, activate=20.0, no_change=1.0),
+    )
+    decode: DecodeParams = DecodeParams()
+    latency: LatencyParams = LatencyParams()
+    ablation: AblationParams = AblationParams()
