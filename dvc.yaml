@@ -1,17 +1,34 @@
 # The EndoCausal DAG. Each stage is one `endocausal` subcommand; its numbers come from
 # params.yaml (listed under `params`, so `dvc exp run -S key=value` re-runs exactly the
-# stages that read that key).
+# stages that read that key). The code deps (paths under pipeline/, schemas/, annotator/,
+# training/) are what the stage's command imports, transitively: regenerate them with
+# `endocausal dvc-deps --write` after changing imports (tests/test_dvc_deps.py fails until then).
 stages:
   sample:
     desc: Simulate the embedded sample recordings (phantom simulator + scripted teleoperator)
     cmd: endocausal sample --params params.yaml --out data/raw --annotations data/annotations/cvat --groundtruth data/groundtruth
     deps:
-      - pipeline/phantom
-      - pipeline/rules/motor_command.py
-      - pipeline/rules/action.py
       - annotator/cvat.py
+      - annotator/masks.py
+      - pipeline/cli/__init__.py
+      - pipeline/cli/app.py
+      - pipeline/cli/stages.py
+      - pipeline/config.py
+      - pipeline/config_base.py
+      - pipeline/core/executor.py
+      - pipeline/core/raw_layout.py
+      - pipeline/core/video.py
+      - pipeline/phantom
+      - pipeline/rules/__init__.py
+      - pipeline/rules/action.py
+      - pipeline/rules/motor_command.py
+      - pipeline/runtime/config.py
+      - pipeline/stages/sample.py
+      - schemas/atomic.py
+      - schemas/errors.py
       - schemas/records.py
       - schemas/vocab.py
+      - training/config.py
     params:
       - seed
       - sample
@@ -28,11 +45,25 @@ stages:
     cmd: endocausal ingest --params params.yaml --raw data/raw --out data/ingest
     deps:
       - data/raw
+      - pipeline/cli/__init__.py
+      - pipeline/cli/app.py
+      - pipeline/cli/stages.py
+      - pipeline/config.py
+      - pipeline/config_base.py
+      - pipeline/core/executor.py
+      - pipeline/core/raw_checks.py
+      - pipeline/core/raw_layout.py
+      - pipeline/rules/__init__.py
+      - pipeline/rules/motor_command.py
+      - pipeline/runtime/config.py
       - pipeline/stages/ingest.py
-      - schemas/records.py
-      - schemas/vocab.py
-      - schemas/tables.py
       - schemas/arrow.py
+      - schemas/atomic.py
+      - schemas/errors.py
+      - schemas/records.py
+      - schemas/tables.py
+      - schemas/vocab.py
+      - training/config.py
     params:
       - ingest
     outs:
@@ -44,9 +75,27 @@ stages:
     deps:
       - data/ingest
       - data/raw
-      - pipeline/stages/propose.py
-      - pipeline/proposers
       - annotator/masks.py
+      - pipeline/cli/__init__.py
+      - pipeline/cli/app.py
+      - pipeline/cli/stages.py
+      - pipeline/config.py
+      - pipeline/config_base.py
+      - pipeline/core/executor.py
+      - pipeline/core/raw_layout.py
+      - pipeline/core/video.py
+      - pipeline/proposers
+      - pipeline/rules/__init__.py
+      - pipeline/rules/motor_command.py
+      - pipeline/runtime/config.py
+      - pipeline/stages/propose.py
+      - schemas/arrow.py
+      - schemas/atomic.py
+      - schemas/errors.py
+      - schemas/records.py
+      - schemas/tables.py
+      - schemas/vocab.py
+      - training/config.py
     params:
       - propose
     outs:
@@ -59,8 +108,30 @@ stages:
       - data/proposals
       - data/ingest
       - data/raw
+      - annotator/coco.py
+      - annotator/cvat.py
+      - annotator/geometry.py
+      - annotator/labelstudio.py
+      - annotator/masks.py
+      - annotator/review.py
+      - pipeline/cli/__init__.py
+      - pipeline/cli/app.py
+      - pipeline/cli/stages.py
+      - pipeline/config.py
+      - pipeline/config_base.py
+      - pipeline/core/raw_layout.py
+      - pipeline/core/video.py
+      - pipeline/rules/__init__.py
+      - pipeline/rules/motor_command.py
+      - pipeline/runtime/config.py
       - pipeline/stages/export_review.py
-      - annotator
+      - schemas/arrow.py
+      - schemas/atomic.py
+      - schemas/errors.py
+      - schemas/records.py
+      - schemas/tables.py
+      - schemas/vocab.py
+      - training/config.py
     params:
       - review_export
     outs:
@@ -73,8 +144,27 @@ stages:
       - ${review.dir}
       - data/proposals
       - data/ingest
+      - annotator/coco.py
+      - annotator/cvat_import.py
+      - annotator/geometry.py
+      - annotator/labelstudio.py
+      - annotator/masks.py
+      - annotator/matching.py
+      - annotator/review.py
+      - pipeline/cli/__init__.py
+      - pipeline/cli/app.py
+      - pipeline/cli/stages.py
+      - pipeline/config.py
+      - pipeline/config_base.py
+      - pipeline/runtime/config.py
       - pipeline/stages/review_import.py
-      - annotator
+      - schemas/arrow.py
+      - schemas/atomic.py
+      - schemas/errors.py
+      - schemas/records.py
+      - schemas/tables.py
+      - schemas/vocab.py
+      - training/config.py
     params:
       - review
     outs:
@@ -85,8 +175,22 @@ stages:
     cmd: endocausal hulls --params params.yaml --instances data/review/instances.parquet --out data/labels/hulls.parquet
     deps:
       - data/review
+      - pipeline/cli/__init__.py
+      - pipeline/cli/app.py
+      - pipeline/cli/stages.py
+      - pipeline/config.py
+      - pipeline/config_base.py
+      - pipeline/core/executor.py
       - pipeline/core/hulls.py
+      - pipeline/runtime/config.py
+      - pipeline/stages/hulls.py
+      - schemas/arrow.py
+      - schemas/atomic.py
+      - schemas/errors.py
       - schemas/records.py
+      - schemas/tables.py
+      - schemas/vocab.py
+      - training/config.py
     outs:
       - data/labels/hulls.parquet
 
@@ -97,8 +201,30 @@ stages:
       - data/labels/hulls.parquet
       - data/review
       - data/ingest
+      - pipeline/cli/__init__.py
+      - pipeline/cli/app.py
+      - pipeline/cli/stages.py
+      - pipeline/config.py
+      - pipeline/config_base.py
+      - pipeline/core/executor.py
       - pipeline/core/labelling.py
-      - pipeline/rules
+      - pipeline/rules/__init__.py
+      - pipeline/rules/action.py
+      - pipeline/rules/lesion_memory.py
+      - pipeline/rules/opening_shape.py
+      - pipeline/rules/reasoning.py
+      - pipeline/rules/reconstruction.py
+      - pipeline/rules/safety.py
+      - pipeline/rules/timeline.py
+      - pipeline/runtime/config.py
+      - pipeline/stages/labels.py
+      - schemas/arrow.py
+      - schemas/atomic.py
+      - schemas/errors.py
+      - schemas/records.py
+      - schemas/tables.py
+      - schemas/vocab.py
+      - training/config.py
     params:
       - labels
     outs:
@@ -111,8 +237,22 @@ stages:
     deps:
       - data/ingest
       - data/labels/decisions.parquet
+      - pipeline/cli/__init__.py
+      - pipeline/cli/app.py
+      - pipeline/cli/stages.py
+      - pipeline/config.py
+      - pipeline/config_base.py
       - pipeline/core/split.py
+      - pipeline/runtime/config.py
+      - pipeline/stages/split.py
+      - schemas/arrow.py
+      - schemas/atomic.py
+      - schemas/errors.py
+      - schemas/records.py
       - schemas/split.py
+      - schemas/tables.py
+      - schemas/vocab.py
+      - training/config.py
     params:
       - split
     outs:
@@ -127,11 +267,39 @@ stages:
       - data/review
       - data/ingest
       - data/raw
+      - pipeline/cli/__init__.py
+      - pipeline/cli/app.py
+      - pipeline/cli/stages.py
+      - pipeline/config.py
+      - pipeline/config_base.py
       - pipeline/core/augment.py
-      - pipeline/stages/augment.py
+      - pipeline/core/dataset_layout.py
+      - pipeline/core/executor.py
       - pipeline/core/labelling.py
-      - pipeline/rules
+      - pipeline/core/raw_layout.py
+      - pipeline/core/video.py
+      - pipeline/rules/__init__.py
+      - pipeline/rules/action.py
+      - pipeline/rules/lesion_memory.py
+      - pipeline/rules/motor_command.py
+      - pipeline/rules/opening_shape.py
+      - pipeline/rules/reasoning.py
+      - pipeline/rules/reconstruction.py
+      - pipeline/rules/safety.py
+      - pipeline/rules/timeline.py
+      - pipeline/runtime/config.py
+      - pipeline/stages/augment.py
+      - schemas/arrow.py
+      - schemas/atomic.py
       - schemas/augment.py
+      - schemas/dataset.py
+      - schemas/errors.py
+      - schemas/pointmaps.py
+      - schemas/records.py
+      - schemas/split.py
+      - schemas/tables.py
+      - schemas/vocab.py
+      - training/config.py
     params:
       - augment
       - labels
@@ -145,8 +313,29 @@ stages:
       - data/labels/decisions.parquet
       - data/ingest
       - data/raw
-      - pipeline/pointmaps
+      - pipeline/cli/__init__.py
+      - pipeline/cli/app.py
+      - pipeline/cli/stages.py
+      - pipeline/config.py
+      - pipeline/config_base.py
+      - pipeline/core/executor.py
+      - pipeline/core/pointmap_views.py
+      - pipeline/core/raw_layout.py
+      - pipeline/core/video.py
+      - pipeline/pointmaps/__init__.py
+      - pipeline/pointmaps/photometric.py
+      - pipeline/rules/__init__.py
+      - pipeline/rules/motor_command.py
+      - pipeline/runtime/config.py
+      - pipeline/stages/pointmaps.py
+      - schemas/arrow.py
+      - schemas/atomic.py
+      - schemas/errors.py
       - schemas/pointmaps.py
+      - schemas/records.py
+      - schemas/tables.py
+      - schemas/vocab.py
+      - training/config.py
     params:
       - pointmaps
     outs:
@@ -164,8 +353,32 @@ stages:
       - data/augment
       - data/pointmaps
       - data/proposals
+      - pipeline/cli/__init__.py
+      - pipeline/cli/app.py
+      - pipeline/cli/stages.py
+      - pipeline/config.py
+      - pipeline/config_base.py
+      - pipeline/core/dataset_layout.py
+      - pipeline/core/executor.py
+      - pipeline/core/raw_layout.py
+      - pipeline/core/split.py
+      - pipeline/core/video.py
+      - pipeline/rules/__init__.py
+      - pipeline/rules/motor_command.py
+      - pipeline/rules/point_map_pack.py
+      - pipeline/runtime/config.py
       - pipeline/stages/assemble.py
+      - schemas/arrow.py
+      - schemas/atomic.py
+      - schemas/augment.py
       - schemas/dataset.py
+      - schemas/errors.py
+      - schemas/pointmaps.py
+      - schemas/records.py
+      - schemas/split.py
+      - schemas/tables.py
+      - schemas/vocab.py
+      - training/config.py
     params:  # the dataset's sections (pipeline.config.DATASET_SECTIONS), recorded in meta/params.json
       - seed
       - sample
@@ -207,9 +420,38 @@ stages:
       - data/endocausal/tables
       - data/endocausal/frames
       - data/endocausal/meta
-      - pipeline/stages/export_lerobot.py
-      - pipeline/rules/output_format.py
+      - pipeline/cli/__init__.py
+      - pipeline/cli/app.py
+      - pipeline/cli/stages.py
+      - pipeline/config.py
+      - pipeline/config_base.py
+      - pipeline/core/augment.py
+      - pipeline/core/dataset_layout.py
+      - pipeline/core/labelling.py
+      - pipeline/core/video.py
+      - pipeline/rules/__init__.py
+      - pipeline/rules/action.py
+      - pipeline/rules/lesion_memory.py
       - pipeline/rules/motor_command.py
+      - pipeline/rules/opening_shape.py
+      - pipeline/rules/output_format.py
+      - pipeline/rules/reasoning.py
+      - pipeline/rules/reconstruction.py
+      - pipeline/rules/safety.py
+      - pipeline/rules/timeline.py
+      - pipeline/runtime/config.py
+      - pipeline/stages/export_lerobot.py
+      - schemas/arrow.py
+      - schemas/atomic.py
+      - schemas/augment.py
+      - schemas/dataset.py
+      - schemas/errors.py
+      - schemas/pointmaps.py
+      - schemas/records.py
+      - schemas/split.py
+      - schemas/tables.py
+      - schemas/vocab.py
+      - training/config.py
     params:
       - lerobot
       - ingest.fps
@@ -226,18 +468,42 @@ stages:
       - data/endocausal/pointmaps
       - data/endocausal/meta
       - data/raw
-      - pipeline/audit
-      - pipeline/core/dataset_layout.py
-      - pipeline/core/labelling.py
-      - pipeline/rules
-      - pipeline/core/augment.py
-      - pipeline/stages/augment.py
-      - pipeline/core/hulls.py
-      - pipeline/core/split.py
-      - pipeline/stages/ingest.py
-      - pipeline/pointmaps
+      - annotator/masks.py
       - annotator/matching.py
-      - schemas
+      - annotator/review.py
+      - pipeline/audit
+      - pipeline/cli/__init__.py
+      - pipeline/cli/app.py
+      - pipeline/cli/stages.py
+      - pipeline/config.py
+      - pipeline/config_base.py
+      - pipeline/core
+      - pipeline/pointmaps/__init__.py
+      - pipeline/pointmaps/photometric.py
+      - pipeline/rules/__init__.py
+      - pipeline/rules/action.py
+      - pipeline/rules/lesion_memory.py
+      - pipeline/rules/motor_command.py
+      - pipeline/rules/opening_shape.py
+      - pipeline/rules/point_map_pack.py
+      - pipeline/rules/reasoning.py
+      - pipeline/rules/reconstruction.py
+      - pipeline/rules/safety.py
+      - pipeline/rules/timeline.py
+      - pipeline/runtime/config.py
+      - pipeline/stages/audit.py
+      - schemas/arrow.py
+      - schemas/atomic.py
+      - schemas/audit.py
+      - schemas/augment.py
+      - schemas/dataset.py
+      - schemas/errors.py
+      - schemas/pointmaps.py
+      - schemas/records.py
+      - schemas/split.py
+      - schemas/tables.py
+      - schemas/vocab.py
+      - training/config.py
     params:
       - audit
     outs:
@@ -251,14 +517,54 @@ stages:
     desc: "Closed-loop trials of the rule-based expert in the phantom simulator: robot_trial.trials_per_procedure per organ (the paper's 36), judged by the five criteria of SPEC 4; logs, videos, Table I row"
     cmd: endocausal robot-trial --policy expert --backend sim --params params.yaml --out reports/robot_trial/expert --metrics metrics/robot_trial_expert.json
     deps:
-      - pipeline/stages/robot_trial.py
-      - pipeline/runtime
-      - pipeline/phantom
-      - pipeline/rules
-      - pipeline/core/labelling.py
-      - pipeline/core/hulls.py
-      - pipeline/pointmaps
       - annotator/masks.py
+      - pipeline/cli/__init__.py
+      - pipeline/cli/app.py
+      - pipeline/cli/stages.py
+      - pipeline/config.py
+      - pipeline/config_base.py
+      - pipeline/core/augment.py
+      - pipeline/core/dataset_layout.py
+      - pipeline/core/executor.py
+      - pipeline/core/hulls.py
+      - pipeline/core/labelling.py
+      - pipeline/core/video.py
+      - pipeline/evaluation/table_i.py
+      - pipeline/evaluation/trials.py
+      - pipeline/phantom/anatomy.py
+      - pipeline/phantom/camera.py
+      - pipeline/phantom/episode.py
+      - pipeline/phantom/progress.py
+      - pipeline/phantom/render.py
+      - pipeline/phantom/simulator.py
+      - pipeline/phantom/teleop.py
+      - pipeline/pointmaps/__init__.py
+      - pipeline/pointmaps/photometric.py
+      - pipeline/rules
+      - pipeline/runtime
+      - pipeline/stages/robot_trial.py
+      - schemas/arrow.py
+      - schemas/atomic.py
+      - schemas/augment.py
+      - schemas/dataset.py
+      - schemas/errors.py
+      - schemas/pointmaps.py
+      - schemas/records.py
+      - schemas/split.py
+      - schemas/tables.py
+      - schemas/vocab.py
+      - training/checkpoint.py
+      - training/config.py
+      - training/dataset.py
+      - training/device.py
+      - training/errors.py
+      - training/frames.py
+      - training/fusion.py
+      - training/memory.py
+      - training/model.py
+      - training/pointmap_encoder.py
+      - training/policy.py
+      - training/prompting.py
     params:
       - sample.width
       - sample.height
@@ -286,9 +592,43 @@ stages:
     deps:
       - data/endocausal/tables
       - data/endocausal/meta
-      - training/tiny_backbone.py
-      - training/prompting.py
+      - pipeline/cli/__init__.py
+      - pipeline/cli/app.py
+      - pipeline/cli/stages.py
+      - pipeline/config.py
+      - pipeline/config_base.py
+      - pipeline/core/augment.py
+      - pipeline/core/dataset_layout.py
+      - pipeline/core/labelling.py
+      - pipeline/core/video.py
+      - pipeline/rules/__init__.py
+      - pipeline/rules/action.py
+      - pipeline/rules/lesion_memory.py
+      - pipeline/rules/motor_command.py
+      - pipeline/rules/opening_shape.py
       - pipeline/rules/output_format.py
+      - pipeline/rules/point_map_pack.py
+      - pipeline/rules/reasoning.py
+      - pipeline/rules/reconstruction.py
+      - pipeline/rules/safety.py
+      - pipeline/rules/timeline.py
+      - pipeline/runtime/config.py
+      - pipeline/stages/build_backbone.py
+      - schemas/arrow.py
+      - schemas/atomic.py
+      - schemas/augment.py
+      - schemas/dataset.py
+      - schemas/errors.py
+      - schemas/pointmaps.py
+      - schemas/records.py
+      - schemas/split.py
+      - schemas/tables.py
+      - schemas/vocab.py
+      - training/config.py
+      - training/dataset.py
+      - training/frames.py
+      - training/prompting.py
+      - training/tiny_backbone.py
     params:
       - train.seed
       - train.tiny
@@ -303,9 +643,43 @@ stages:
       - data/endocausal/tables
       - data/endocausal/pointmaps
       - data/endocausal/meta
-      - training/pointmap_encoder.py
+      - pipeline/cli/__init__.py
+      - pipeline/cli/app.py
+      - pipeline/cli/stages.py
+      - pipeline/config.py
+      - pipeline/config_base.py
+      - pipeline/core/augment.py
+      - pipeline/core/dataset_layout.py
+      - pipeline/core/labelling.py
+      - pipeline/core/video.py
+      - pipeline/rules/__init__.py
+      - pipeline/rules/action.py
+      - pipeline/rules/lesion_memory.py
+      - pipeline/rules/motor_command.py
+      - pipeline/rules/opening_shape.py
+      - pipeline/rules/point_map_pack.py
+      - pipeline/rules/reasoning.py
+      - pipeline/rules/reconstruction.py
+      - pipeline/rules/safety.py
+      - pipeline/rules/timeline.py
+      - pipeline/runtime/config.py
+      - pipeline/stages/pretrain_pointmap.py
+      - schemas/arrow.py
+      - schemas/atomic.py
+      - schemas/augment.py
+      - schemas/dataset.py
+      - schemas/errors.py
+      - schemas/pointmaps.py
+      - schemas/records.py
+      - schemas/split.py
+      - schemas/tables.py
+      - schemas/vocab.py
+      - training/config.py
       - training/dataset.py
       - training/device.py
+      - training/errors.py
+      - training/frames.py
+      - training/pointmap_encoder.py
     params:
       - train.seed
       - train.device
@@ -343,6 +717,51 @@ stages:
         - data/endocausal/meta
         - ${item.init}
         - ${train.backbone.checkpoint}
+        - pipeline/cli/__init__.py
+        - pipeline/cli/app.py
+        - pipeline/cli/stages.py
+        - pipeline/config.py
+        - pipeline/config_base.py
+        - pipeline/core/augment.py
+        - pipeline/core/dataset_layout.py
+        - pipeline/core/labelling.py
+        - pipeline/core/video.py
+        - pipeline/rules/__init__.py
+        - pipeline/rules/action.py
+        - pipeline/rules/lesion_memory.py
+        - pipeline/rules/motor_command.py
+        - pipeline/rules/opening_shape.py
+        - pipeline/rules/output_format.py
+        - pipeline/rules/point_map_pack.py
+        - pipeline/rules/reasoning.py
+        - pipeline/rules/reconstruction.py
+        - pipeline/rules/safety.py
+        - pipeline/rules/timeline.py
+        - pipeline/runtime/config.py
+        - pipeline/stages/train.py
+        - schemas/arrow.py
+        - schemas/atomic.py
+        - schemas/augment.py
+        - schemas/dataset.py
+        - schemas/errors.py
+        - schemas/pointmaps.py
+        - schemas/records.py
+        - schemas/split.py
+        - schemas/tables.py
+        - schemas/vocab.py
+        - training/checkpoint.py
+        - training/chunks.py
+        - training/config.py
+        - training/dataset.py
+        - training/device.py
+        - training/errors.py
+        - training/frames.py
+        - training/fusion.py
+        - training/memory.py
+        - training/model.py
+        - training/pointmap_encoder.py
+        - training/prompting.py
+        - training/train.py
       params:  # stage 2 reads its architecture from stage 1's checkpoint: the stage-1 keys re-run it through models/stage1
         - train.seed
         - train.device
@@ -377,14 +796,43 @@ stages:
       - data/endocausal/frames
       - data/endocausal/pointmaps
       - data/endocausal/meta
+      - pipeline/cli/__init__.py
+      - pipeline/cli/app.py
+      - pipeline/cli/stages.py
+      - pipeline/config.py
+      - pipeline/config_base.py
+      - pipeline/core/augment.py
+      - pipeline/core/dataset_layout.py
+      - pipeline/core/labelling.py
+      - pipeline/core/video.py
+      - pipeline/evaluation/open_loop.py
+      - pipeline/evaluation/scores.py
+      - pipeline/rules
+      - pipeline/runtime/config.py
+      - pipeline/runtime/policy.py
       - pipeline/stages/evaluate.py
-      - pipeline/rules/output_format.py
-      - pipeline/rules/report.py
-      - pipeline/rules/reconstruction.py
-      - training/policy.py
-      - training/model.py
-      - training/prompting.py
+      - schemas/arrow.py
+      - schemas/atomic.py
+      - schemas/augment.py
+      - schemas/dataset.py
+      - schemas/errors.py
+      - schemas/pointmaps.py
+      - schemas/records.py
+      - schemas/split.py
+      - schemas/tables.py
+      - schemas/vocab.py
       - training/checkpoint.py
+      - training/config.py
+      - training/dataset.py
+      - training/device.py
+      - training/errors.py
+      - training/frames.py
+      - training/fusion.py
+      - training/memory.py
+      - training/model.py
+      - training/pointmap_encoder.py
+      - training/policy.py
+      - training/prompting.py
     params:
       - evaluate
       - train.device
@@ -402,15 +850,54 @@ stages:
       - models/stage2
       - ${train.backbone.checkpoint}
       - metrics/evaluate_stenovla.json
-      - pipeline/stages/robot_trial.py
-      - pipeline/runtime
-      - pipeline/phantom
+      - annotator/masks.py
+      - pipeline/cli/__init__.py
+      - pipeline/cli/app.py
+      - pipeline/cli/stages.py
+      - pipeline/config.py
+      - pipeline/config_base.py
+      - pipeline/core/augment.py
+      - pipeline/core/dataset_layout.py
+      - pipeline/core/executor.py
+      - pipeline/core/hulls.py
+      - pipeline/core/labelling.py
+      - pipeline/core/video.py
+      - pipeline/evaluation/table_i.py
+      - pipeline/evaluation/trials.py
+      - pipeline/phantom/anatomy.py
+      - pipeline/phantom/camera.py
+      - pipeline/phantom/episode.py
+      - pipeline/phantom/progress.py
+      - pipeline/phantom/render.py
+      - pipeline/phantom/simulator.py
+      - pipeline/phantom/teleop.py
+      - pipeline/pointmaps/__init__.py
+      - pipeline/pointmaps/photometric.py
       - pipeline/rules
-      - pipeline/pointmaps
-      - training/policy.py
-      - training/model.py
-      - training/prompting.py
+      - pipeline/runtime
+      - pipeline/stages/robot_trial.py
+      - schemas/arrow.py
+      - schemas/atomic.py
+      - schemas/augment.py
+      - schemas/dataset.py
+      - schemas/errors.py
+      - schemas/pointmaps.py
+      - schemas/records.py
+      - schemas/split.py
+      - schemas/tables.py
+      - schemas/vocab.py
       - training/checkpoint.py
+      - training/config.py
+      - training/dataset.py
+      - training/device.py
+      - training/errors.py
+      - training/frames.py
+      - training/fusion.py
+      - training/memory.py
+      - training/model.py
+      - training/pointmap_encoder.py
+      - training/policy.py
+      - training/prompting.py
     params:
       - sample.width
       - sample.height
@@ -440,7 +927,14 @@ stages:
     deps:
       - metrics/robot_trial_stenovla.json
       - metrics/robot_trial_expert.json
+      - pipeline/cli/__init__.py
+      - pipeline/cli/app.py
+      - pipeline/cli/stages.py
+      - pipeline/evaluation/table_i.py
       - pipeline/stages/results.py
+      - schemas/atomic.py
+      - schemas/errors.py
+      - schemas/vocab.py
     outs:
       - reports/table_i.md:
           cache: false

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import shutil
 from pathlib import Path
 
@@ -18,7 +19,12 @@ BEFORE_ASSEMBLE = UP_TO_HULLS | {"labels", "split", "augment", "pointmaps"}  # w
 
 
 def _ran(output: str) -> set[str]:
-    return {stage for stage in STAGES if f"Running stage '{stage}'" in output}
+    """The stages that ran, a foreach group (train@stage1, train@stage2) by its name."""
+    return {name.split("@", 1)[0] for name in re.findall(r"Running stage '([^']+)'", output)}
+
+
+def _tables_read(stage: dict) -> bool:
+    return any(str(dep).startswith(("data/", "models/")) for dep in stage.get("do", stage).get("deps", []))
 
 
 @pytest.fixture(scope="module")
@@ -45,6 +51,16 @@ def test_dvc_repro_builds_everything_and_reruns_only_what_changed(project):
 
     again = run(["dvc", "repro"], project)
     assert "didn't change, skipping" in again and not _ran(again)
+
+    # The record types are code every reader of a table runs: changing them re-runs each one.
+    records = project / "schemas/records.py"
+    original = records.read_text()
+    records.write_text(original + "\nLOOKED_AT = True\n")
+    status = run(["dvc", "status"], project)
+    changed = {name.split("@", 1)[0] for name in re.findall(r"^(\S+):$", status, flags=re.M)}
+    assert {name for name, stage in DAG.items() if _tables_read(stage)} <= changed
+    records.write_text(original)
+    assert "up to date" in run(["dvc", "status"], project)
 
     # The lab's way: the annotators' exports live in their own folder; a new export re-runs
     # the review import and no other dataset stage (the assembly records the review params,
