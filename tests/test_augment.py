@@ -226,7 +226,9 @@ def _run(paths: dict[str, Path], out: Path, params: Params):
         paths["ingest"],
         paths["raw"],
         out,
-        params,
+        params.augment,
+        params.labels,
+        params.executor,
     )
 
 

@@ -43,7 +43,7 @@ def test_history_repeats_the_earliest_frame(built):
 
 def test_augmented_image_is_the_transformed_original(built):
     root = built / "data/endocausal"
-    dataset = EndoCausalDataset(root, "train")
+    dataset = EndoCausalDataset(root, "train", history=4)
     index = next(i for i, d in enumerate(dataset.decisions) if d.variant != "original")
     decision = dataset.decisions[index]
     variant = read_records(
@@ -57,7 +57,7 @@ def test_augmented_image_is_the_transformed_original(built):
 
 def test_clip_uses_only_maps_up_to_the_frame(built):
     root = built / "data/endocausal"
-    datasets = [EndoCausalDataset(root, s) for s in ("train", "val", "test")]
+    datasets = [EndoCausalDataset(root, s, history=4) for s in ("train", "val", "test")]
     dataset, index = next(
         (ds, i)
         for ds in datasets
@@ -78,7 +78,7 @@ def test_clip_uses_only_maps_up_to_the_frame(built):
 
 
 def test_a_two_worker_loader_iterates(built):
-    dataset = EndoCausalDataset(built / "data/endocausal", "train")
+    dataset = EndoCausalDataset(built / "data/endocausal", "train", history=4)
     loader = DataLoader(dataset, batch_size=8, num_workers=2)
     batches = [batch for _, batch in zip(range(3), loader)]
     assert len(batches) == 3 and batches[0]["image"].shape == (8, 3, 80, 96)
@@ -137,8 +137,8 @@ def test_written_augmented_frames_are_read_and_equal_the_rendered_ones(built, tm
     )
     assemble(inputs, tmp_path / "endocausal", load_params(built / "params.yaml"), project=built)
 
-    on_disk = EndoCausalDataset(tmp_path / "endocausal", "train")
-    rendered = EndoCausalDataset(built / "data/endocausal", "train")
+    on_disk = EndoCausalDataset(tmp_path / "endocausal", "train", history=4)
+    rendered = EndoCausalDataset(built / "data/endocausal", "train", history=4)
     assert on_disk.written and set(on_disk.written) == set(on_disk.transforms)
     checked = 0
     for d in on_disk.decisions:

@@ -18,6 +18,7 @@ from tests.test_assemble import built
 
 __all__ = ["built"]
 SPLIT = Split.TRAIN  # the tiny dataset's 2 recordings are both in train; the scorer only sees originals
+HISTORY = 4  # previous decision frames each observation shows
 
 _LABELS = ("navigation_state", "safety_constraint", "opening_shape", "motion_action", "reconstruction_action")
 
@@ -66,7 +67,7 @@ class LabelReplay:
 
 def test_the_labels_score_full_marks_and_the_loop_is_causal(built):
     policy = LabelReplay(built / "data/endocausal")
-    results = evaluate(policy, built / "data/endocausal", SPLIT)
+    results = evaluate(policy, built / "data/endocausal", SPLIT, HISTORY)
     metrics = scores(results)
     assert metrics["action"] == metrics["reasoning"] == metrics["opening_shape"] == 100.0
     assert metrics["valid_output"] == 100.0 and metrics["episodes"] == len(policy.order)
@@ -75,11 +76,13 @@ def test_the_labels_score_full_marks_and_the_loop_is_causal(built):
         assert observation.reconstruction_state is d.reconstruction_state_prev
         assert not observation.geometry_available or observation.reconstruction_state is ReconstructionState.ON
         assert all(h.shape == observation.image.shape for h in observation.history)
-        assert len(observation.history) <= 4
+        assert len(observation.history) <= HISTORY
 
 
 def test_wrong_actions_and_garbage_are_counted_wrong(built, tmp_path):
-    results = evaluate(LabelReplay(built / "data/endocausal", wrong_action_every=2), built / "data/endocausal", SPLIT)
+    results = evaluate(
+        LabelReplay(built / "data/endocausal", wrong_action_every=2), built / "data/endocausal", SPLIT, HISTORY
+    )
     metrics = scores(results)
     n = metrics["decisions"]
     assert metrics["action"] == pytest.approx(100 * (n - n // 2) / n, abs=0.01)
@@ -93,9 +96,9 @@ def test_wrong_actions_and_garbage_are_counted_wrong(built, tmp_path):
             return PolicyDecision("<motion_action>sideways", {c: 0.0 for c in LesionClass})
 
     assert scores(results, reasoning_trained=False)["semantic"] is None  # the paper's '--' without reasoning
-    garbage = scores(evaluate(Garbage(), built / "data/endocausal", SPLIT))
+    garbage = scores(evaluate(Garbage(), built / "data/endocausal", SPLIT, HISTORY))
     with pytest.raises(EvaluationError, match="test split has no recorded episode"):
-        evaluate(Garbage(), built / "data/endocausal", Split.TEST)
+        evaluate(Garbage(), built / "data/endocausal", Split.TEST, HISTORY)
     assert garbage["action"] == garbage["reasoning"] == garbage["valid_output"] == 0.0
     metrics_path = tmp_path / "metrics.json"
     written = write_evaluation(results, tmp_path / "eval", metrics_path)

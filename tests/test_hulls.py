@@ -12,7 +12,7 @@ import yaml
 from typer.testing import CliRunner
 
 from pipeline.cli import app
-from pipeline.config import Params, load_params
+from pipeline.config import ExecutorParams, load_params
 from pipeline.core.hulls import convex_hulls
 from pipeline.stages.hulls import hulls
 from schemas.records import Hull, InstanceAnnotation
@@ -41,9 +41,8 @@ def _annotation(annotation_id: str, polygon: list[list[float]], **changes: Any) 
     return InstanceAnnotation(**fields)
 
 
-def _params(workers: int) -> Params:
-    params = load_params("params.yaml")
-    return params.model_copy(update={"executor": params.executor.model_copy(update={"workers": workers})})
+def _executor(workers: int) -> ExecutorParams:
+    return load_params("params.yaml").executor.model_copy(update={"workers": workers})
 
 
 @pytest.fixture
@@ -117,7 +116,7 @@ def test_batch_equals_shapely_per_geometry() -> None:
 
 def test_stage_writes_every_recording_and_reports_what_it_dropped(instances: Path, tmp_path: Path) -> None:
     out = tmp_path / "labels" / "hulls.parquet"
-    summary = hulls(instances, out, _params(1))
+    summary = hulls(instances, out, _executor(1))
     rows = read_records(out, Hull)
     assert [(h.recording_id, h.annotation_id) for h in rows] == [
         ("rec-a", "a-square"),
@@ -131,11 +130,11 @@ def test_stage_writes_every_recording_and_reports_what_it_dropped(instances: Pat
 
 def test_stage_bytes_are_deterministic_across_runs_and_workers(instances: Path, tmp_path: Path) -> None:
     one, two = tmp_path / "one.parquet", tmp_path / "two.parquet"
-    hulls(instances, one, _params(1))
-    hulls(instances, two, _params(2))
+    hulls(instances, one, _executor(1))
+    hulls(instances, two, _executor(2))
     first = one.read_bytes()
     assert first == two.read_bytes()
-    hulls(instances, one, _params(1))
+    hulls(instances, one, _executor(1))
     assert one.read_bytes() == first
 
 

@@ -65,8 +65,7 @@ def _unknown_action(lines: list[str]) -> list[str]:
 def test_valid_recordings_ingest(raw_root: Path, write_recording: Writer, params: Params, tmp_path: Path) -> None:
     write_recording("r01", organ="esophagus")
     write_recording("r00", frames=9)
-    parallel = params.model_copy(update={"executor": ExecutorParams(workers=2)})
-    summary = ingest(raw_root, tmp_path / "out", parallel)
+    summary = ingest(raw_root, tmp_path / "out", params.ingest, ExecutorParams(workers=2))
 
     assert (summary.recordings, summary.frames) == (2, 21)
     assert sorted(p.name for p in (tmp_path / "out").iterdir()) == sorted(OUTPUTS)
@@ -94,9 +93,9 @@ def test_outputs_byte_identical_on_rerun(
 ) -> None:
     write_recording("r00")
     write_recording("r01")
-    ingest(raw_root, tmp_path / "out", params)
+    ingest(raw_root, tmp_path / "out", params.ingest, params.executor)
     first = _snapshot(tmp_path / "out")
-    ingest(raw_root, tmp_path / "out", params)
+    ingest(raw_root, tmp_path / "out", params.ingest, params.executor)
     assert _snapshot(tmp_path / "out") == first
 
 
@@ -138,7 +137,7 @@ def test_broken_recording_fails_and_keeps_output(
     out = tmp_path / "out"
     write_recording("r00")
     write_recording("r01")
-    ingest(raw_root, out, params)
+    ingest(raw_root, out, params.ingest, params.executor)
     before = _snapshot(out)
 
     breaker, expected = BROKEN[case]
@@ -150,7 +149,7 @@ def test_broken_recording_fails_and_keeps_output(
     else:
         breaker(raw_root / "r01")
     with pytest.raises(IngestError) as info:
-        ingest(raw_root, out, params)
+        ingest(raw_root, out, params.ingest, params.executor)
 
     message = str(info.value)
     assert message.startswith("1 of 2 recordings are invalid:\n")
@@ -167,7 +166,7 @@ def test_all_broken_recordings_reported_together(raw_root: Path, write_recording
     (raw_root / "r00" / "metadata.json").unlink()
     _truncate(raw_root / "r02")
     with pytest.raises(IngestError) as info:
-        ingest(raw_root, raw_root.parent / "out", params)
+        ingest(raw_root, raw_root.parent / "out", params.ingest, params.executor)
     lines = str(info.value).splitlines()
     assert lines[0] == "2 of 3 recordings are invalid:"
     assert lines[1].startswith("recording r00 (") and "missing metadata.json" in lines[1]
@@ -178,13 +177,13 @@ def test_all_broken_recordings_reported_together(raw_root: Path, write_recording
 
 def test_empty_raw_root_is_an_error(raw_root: Path, params: Params) -> None:
     with pytest.raises(IngestError, match="no recording directories found"):
-        ingest(raw_root, raw_root.parent / "out", params)
+        ingest(raw_root, raw_root.parent / "out", params.ingest, params.executor)
 
 
 def test_unexpected_file_in_recording(raw_root: Path, write_recording: Writer, params: Params) -> None:
     (write_recording("r00") / "notes.txt").write_text("x")
     with pytest.raises(IngestError, match=r"recording r00 \(.*notes.txt\): unexpected file"):
-        ingest(raw_root, raw_root.parent / "out", params)
+        ingest(raw_root, raw_root.parent / "out", params.ingest, params.executor)
 
 
 def test_cli_ingest(raw_root: Path, write_recording: Writer, tmp_path: Path) -> None:

@@ -193,7 +193,7 @@ def sample(tmp_path_factory) -> tuple[Path, Params]:
         update={"sample": base.sample.model_copy(update={"recordings": 2, "width": 96, "height": 80})}
     )
     write_sample(params, root / "raw", root / "ann", root / "gt")
-    ingest(root / "raw", root / "ingest", params)
+    ingest(root / "raw", root / "ingest", params.ingest, params.executor)
     rows = [_decision(f"{A}-original", A, f, 20 <= f <= 40) for f in range(0, 64, 4)]
     rows += [_decision(f"{A}-original", A, 22, True, is_transition=True)]
     rows += [_decision(f"{A}-aug-1", A, f, True, variant="aug-1") for f in range(0, 64, 4)]
@@ -230,8 +230,11 @@ def test_stage_writes_one_file_per_original_episode_and_an_index(sample):
     direct = point_map(view.depth, view.valid, meta.intrinsics)
     assert np.array_equal(maps[5], direct.values) and index[5].scale == pytest.approx(direct.scale)
 
-    serial = params.model_copy(update={"executor": params.executor.model_copy(update={"workers": 1})})
-    assert pointmaps(root / "decisions.parquet", root / "ingest", root / "raw", root / "again", serial) == 11
+    serial = params.executor.model_copy(update={"workers": 1})
+    again = pointmaps(
+        root / "decisions.parquet", root / "ingest", root / "raw", root / "again", params.pointmaps, serial
+    )
+    assert again == 11
     assert all((root / "again" / p.name).read_bytes() == p.read_bytes() for p in out.iterdir())
 
 
@@ -242,7 +245,9 @@ def test_stage_fails_when_the_video_is_shorter_than_the_active_interval(sample):
     rows = [_decision(f"{B}-original", B, f, True) for f in (last - 2, last + 6)]  # views last - 2, last, last + 2
     write_table(rows, Decision, root / "late.parquet")
     with pytest.raises(ValueError, match=f"ends before frame {last + 2}$"):
-        pointmaps(root / "late.parquet", root / "ingest", root / "raw", root / "late", params)
+        pointmaps(
+            root / "late.parquet", root / "ingest", root / "raw", root / "late", params.pointmaps, params.executor
+        )
     assert not (root / "late").exists()
 
 

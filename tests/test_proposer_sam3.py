@@ -53,11 +53,11 @@ def test_propose_stage_end_to_end(
 ) -> None:
     write_recording("r00", frames=FRAMES, width=WIDTH, height=HEIGHT)
     params = _params(checkpoint)
-    ingest(raw_root, tmp_path / "ingest", params)
+    ingest(raw_root, tmp_path / "ingest", params.ingest, params.executor)
     runs = []
     for run in ("a", "b"):
         out = tmp_path / run / "proposals.parquet"
-        count = propose(tmp_path / "ingest" / "recordings.parquet", raw_root, out, params)
+        count = propose(tmp_path / "ingest" / "recordings.parquet", raw_root, out, params.propose, params.executor)
         runs.append(read_records(out, Proposal))
         assert count == len(runs[-1]) > 0
 

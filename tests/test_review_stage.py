@@ -23,7 +23,7 @@ def project(tmp_path, write_recording):
     """An ingested recording, its proposals, and a reviewed CVAT file that corrects them."""
     write_recording("rec-a", frames=10, width=64, height=48)
     params = load_params("params.yaml")
-    ingest(tmp_path / "raw", tmp_path / "ingest", params)
+    ingest(tmp_path / "raw", tmp_path / "ingest", params.ingest, params.executor)
     meta = read_records(tmp_path / "ingest" / "recordings.parquet", RecordingMetadata)[0]
     props = [proposal(box_mask(4, 4, 24, 20), f, 0) for f in range(2, 6)]
     props += [proposal(box_mask(40, 30, 60, 46), 3, 1, InstanceClass.ULCER)]
@@ -42,7 +42,9 @@ def project(tmp_path, write_recording):
 
 def test_review_import_gives_every_status(project):
     root, params, props = project
-    summary = review_import(root / "reviewed", root / "ingest", root / "proposals.parquet", root / "review", params)
+    summary = review_import(
+        root / "reviewed", root / "ingest", root / "proposals.parquet", root / "review", params.review
+    )
     rows = read_records(root / "review" / "instances.parquet", InstanceAnnotation)
     status = {(r.frame_index, r.instance_class): r.review_status for r in rows}
     assert status[(2, InstanceClass.POLYP)] is ReviewStatus.ACCEPTED
@@ -63,14 +65,14 @@ def _digest(path):
 
 def test_strict_failure_leaves_outputs_and_lenient_quarantines(project):
     root, params, _ = project
-    review_import(root / "reviewed", root / "ingest", root / "proposals.parquet", root / "review", params)
+    review_import(root / "reviewed", root / "ingest", root / "proposals.parquet", root / "review", params.review)
     before = _digest(root / "review")
     xml = root / "reviewed" / "rec-a.xml"
     xml.write_text(xml.read_text().replace('label="lumen"', 'label="tumour"'))
     with pytest.raises(ImportFailed, match=r"rec-a.xml: frame 7 track 5 \('tumour'\).*unknown label"):
-        review_import(root / "reviewed", root / "ingest", root / "proposals.parquet", root / "review", params)
+        review_import(root / "reviewed", root / "ingest", root / "proposals.parquet", root / "review", params.review)
     assert _digest(root / "review") == before, "a failed import leaves the previous output untouched"
-    lenient = params.model_copy(update={"review": params.review.model_copy(update={"lenient": True})})
+    lenient = params.review.model_copy(update={"lenient": True})
     summary = review_import(root / "reviewed", root / "ingest", root / "proposals.parquet", root / "review", lenient)
     assert summary.problems == 1 and "added" not in summary.statuses
     assert "unknown label 'tumour'" in (root / "review" / "report.md").read_text()
@@ -80,4 +82,4 @@ def test_a_recording_without_a_reviewed_file_is_an_error(project):
     root, params, _ = project
     (root / "reviewed" / "rec-a.xml").unlink()
     with pytest.raises(ImportFailed, match="rec-a: rejected: no reviewed cvat file"):
-        review_import(root / "reviewed", root / "ingest", root / "proposals.parquet", root / "review", params)
+        review_import(root / "reviewed", root / "ingest", root / "proposals.parquet", root / "review", params.review)

@@ -192,7 +192,7 @@ def params() -> Params:
 
 def test_stage_writes_assignments_and_every_decision_with_its_split(tmp_path, tables, params):
     recordings_table, decisions_table, decisions = tables
-    summary = split(recordings_table, decisions_table, tmp_path / "split", params)
+    summary = split(recordings_table, decisions_table, tmp_path / "split", params.split)
     assignments = read_records(tmp_path / "split/assignments.parquet", SplitAssignment)
     expected = assign_splits(_recordings(4), params.split.seed, params.split.fractions)
     assert {a.recording_id: a.split for a in assignments} == expected
@@ -208,13 +208,13 @@ def test_stage_refuses_decisions_of_unknown_recordings_and_writes_nothing(tmp_pa
     _, decisions_table, _ = tables
     write_table([_metadata("sim-000-colon", Organ.COLON)], RecordingMetadata, tmp_path / "one.parquet")
     with pytest.raises(SplitError, match="not in .*one.parquet: sim-000-esophagus"):
-        split(tmp_path / "one.parquet", decisions_table, tmp_path / "split", params)
+        split(tmp_path / "one.parquet", decisions_table, tmp_path / "split", params.split)
     assert not (tmp_path / "split").exists()
 
 
 def test_stage_fails_the_build_on_leakage_and_keeps_the_old_output(tmp_path, tables, params, monkeypatch):
     recordings_table, decisions_table, _ = tables
-    split(recordings_table, decisions_table, tmp_path / "split", params)
+    split(recordings_table, decisions_table, tmp_path / "split", params.split)
     before = (tmp_path / "split/decisions.parquet").read_bytes()
 
     def leaky_write(groups, model, path):
@@ -225,7 +225,7 @@ def test_stage_fails_the_build_on_leakage_and_keeps_the_old_output(tmp_path, tab
 
     monkeypatch.setattr("pipeline.stages.split.write_table_by_group", leaky_write)
     with pytest.raises(SplitLeakageError, match="recording sim-000-colon: train: sim-000-colon-original"):
-        split(recordings_table, decisions_table, tmp_path / "split", params)
+        split(recordings_table, decisions_table, tmp_path / "split", params.split)
     assert (tmp_path / "split/decisions.parquet").read_bytes() == before
 
 

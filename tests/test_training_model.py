@@ -184,7 +184,7 @@ def test_from_checkpoint_uses_params(built, tmp_path):
     _, model = built
     save_checkpoint(model, tmp_path / "ckpt")
     p = load_params(ROOT / "params.yaml")
-    policy = StenoVLAPolicy.from_checkpoint(tmp_path / "ckpt", p)
+    policy = StenoVLAPolicy.from_checkpoint(tmp_path / "ckpt", p.train)
     assert policy.decode == p.train.decode and policy.history == 1 and policy.name == "stenovla3d"
 
 

@@ -55,7 +55,7 @@ class EndoCausalDataset(Dataset[dict[str, Any]]):
     """
 
     def __init__(
-        self, root: str | Path, split: Split | str, history: int = 4, image_size: tuple[int, int] | None = None
+        self, root: str | Path, split: Split | str, history: int, image_size: tuple[int, int] | None = None
     ) -> None:
         self.layout = DatasetLayout(Path(root))
         self.history = history
@@ -184,9 +184,9 @@ class EndoCausalDataset(Dataset[dict[str, Any]]):
         return sample
 
 
-def bench_loader(root: Path, split: Split, batch_size: int, batches: int, workers: int = 2) -> list[str]:
+def bench_loader(root: Path, split: Split, history: int, batch_size: int, batches: int, workers: int = 2) -> list[str]:
     """Samples/s through a DataLoader, and the dataset's bytes per episode scaled to 400 + 2,200 episodes."""
-    dataset = EndoCausalDataset(root, split)
+    dataset = EndoCausalDataset(root, split, history)
     loader = DataLoader(
         dataset, batch_size=batch_size, shuffle=True, num_workers=workers, generator=torch.Generator().manual_seed(0)
     )

@@ -16,7 +16,6 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
-from pipeline.config import Params
 from pipeline.runtime.policy import Observation, PolicyDecision
 from training.checkpoint import load_checkpoint
 from training.config import DecodeParams, TrainParams
@@ -40,12 +39,12 @@ class StenoVLAPolicy:
         self.reset()
 
     @classmethod
-    def from_checkpoint(cls, directory: Path, params: Params | None = None) -> StenoVLAPolicy:
+    def from_checkpoint(cls, directory: Path, train: TrainParams | None = None) -> StenoVLAPolicy:
         """The model saved by a training stage in ``directory``, on ``train.device``, decoding by ``train.decode``.
 
-        Without ``params``: the defaults of ``TrainParams`` (device auto, greedy, 192 new tokens, no KV cache).
+        Without ``train``: the defaults of ``TrainParams`` (device auto, greedy, 192 new tokens, no KV cache).
         """
-        train = params.train if params is not None else TrainParams()
+        train = train if train is not None else TrainParams()
         model = load_checkpoint(directory, device=resolve_device(train.device))
         return cls(model, train.decode)
 

@@ -48,11 +48,15 @@ def loader(
     split: Split = typer.Option(Split.TRAIN, "--split", help="the split to load"),
     batch_size: int = typer.Option(16, min=1),
     batches: int = typer.Option(20, min=1, help="batches to time"),
+    params: Path = PARAMS,
 ) -> None:
-    """Samples/s through a 2-worker DataLoader, and the measured bytes per episode scaled to full size."""
+    """Samples/s through a 2-worker DataLoader (train.prompt.history frames of history), and the measured
+    bytes per episode scaled to full size."""
+    from pipeline.config import load_params
     from training.dataset import bench_loader
 
-    for line in bench_loader(root, split, batch_size, batches):
+    history = load_params(params).train.prompt.history
+    for line in bench_loader(root, split, history, batch_size, batches):
         typer.echo(line)
 
 
@@ -80,7 +84,7 @@ def policy(
     elif not (checkpoint / "config.json").is_file():
         fail(f"{checkpoint}: not a StenoVLA-3D checkpoint (train it, or pass --full-size)")
     else:
-        policy = StenoVLAPolicy.from_checkpoint(checkpoint, p)
+        policy = StenoVLAPolicy.from_checkpoint(checkpoint, p.train)
         label = f"{checkpoint} ({policy.model.spec.backbone.checkpoint})"
     for line in bench_policy(policy, p, label):
         typer.echo(line)

@@ -44,7 +44,8 @@ def ingest(
     from pipeline.config import load_params
     from pipeline.stages.ingest import ingest as run_ingest
 
-    typer.echo(str(run_ingest(raw, out, load_params(params))))
+    p = load_params(params)
+    typer.echo(str(run_ingest(raw, out, p.ingest, p.executor)))
 
 
 @app.command()
@@ -59,7 +60,7 @@ def propose(
     from pipeline.stages.propose import propose as run_propose
 
     p = load_params(params)
-    n = run_propose(ingest_dir / "recordings.parquet", raw, out, p)
+    n = run_propose(ingest_dir / "recordings.parquet", raw, out, p.propose, p.executor)
     typer.echo(f"propose ({p.propose.backend.value}): {n} proposals -> {out}")
 
 
@@ -75,7 +76,7 @@ def export_review(
     from pipeline.config import load_params
     from pipeline.stages.export_review import export_review as run_export
 
-    n = run_export(proposals, ingest_dir, raw, out, load_params(params))
+    n = run_export(proposals, ingest_dir, raw, out, load_params(params).review_export)
     typer.echo(f"export-review: {n} recordings -> {out}")
 
 
@@ -92,10 +93,10 @@ def review_import(
     from pipeline.config import load_params
     from pipeline.stages.review_import import review_import as run_import
 
-    p = load_params(params)
+    review = load_params(params).review
     if lenient is not None:
-        p = p.model_copy(update={"review": p.review.model_copy(update={"lenient": lenient})})
-    typer.echo(str(run_import(reviewed or Path(p.review.dir), ingest_dir, proposals, out, p)))
+        review = review.model_copy(update={"lenient": lenient})
+    typer.echo(str(run_import(reviewed or Path(review.dir), ingest_dir, proposals, out, review)))
 
 
 @app.command()
@@ -108,7 +109,7 @@ def hulls(
     from pipeline.config import load_params
     from pipeline.stages.hulls import hulls as run_hulls
 
-    typer.echo(f"{run_hulls(instances, out, load_params(params))} -> {out}")
+    typer.echo(f"{run_hulls(instances, out, load_params(params).executor)} -> {out}")
 
 
 @app.command()
@@ -123,7 +124,8 @@ def labels(
     from pipeline.config import load_params
     from pipeline.stages.labels import label
 
-    episodes, decisions = label(hulls, review, ingest_dir, out, load_params(params))
+    p = load_params(params)
+    episodes, decisions = label(hulls, review, ingest_dir, out, p.labels, p.executor)
     typer.echo(f"labels: {episodes} episodes, {decisions} decision steps -> {out}")
 
 
@@ -138,7 +140,7 @@ def split(
     from pipeline.config import load_params
     from pipeline.stages.split import split as run_split
 
-    typer.echo(str(run_split(recordings, decisions, out, load_params(params))))
+    typer.echo(str(run_split(recordings, decisions, out, load_params(params).split)))
 
 
 @app.command()
@@ -155,7 +157,8 @@ def augment(
     from pipeline.config import load_params
     from pipeline.stages.augment import augment as run_augment
 
-    summary = run_augment(assignments, hulls, review, ingest_dir, raw, out, load_params(params))
+    p = load_params(params)
+    summary = run_augment(assignments, hulls, review, ingest_dir, raw, out, p.augment, p.labels, p.executor)
     typer.echo(f"{summary} -> {out}")
 
 
@@ -186,7 +189,7 @@ def pointmaps(
     from pipeline.stages.pointmaps import pointmaps as run_pointmaps
 
     p = load_params(params)
-    views = run_pointmaps(decisions, ingest_dir, raw, out, p)
+    views = run_pointmaps(decisions, ingest_dir, raw, out, p.pointmaps, p.executor)
     typer.echo(f"pointmaps ({p.pointmaps.backend}): {views} views -> {out}")
 
 
@@ -312,7 +315,7 @@ def build_backbone(
     from pipeline.config import load_params
     from pipeline.stages.build_backbone import build_backbone as run_build
 
-    typer.echo(run_build(data, out, load_params(params)))
+    typer.echo(run_build(data, out, load_params(params).train))
 
 
 @app.command("pretrain-pointmap")
@@ -326,7 +329,7 @@ def pretrain_pointmap(
     from pipeline.config import load_params
     from pipeline.stages.pretrain_pointmap import pretrain_pointmap as run_pretrain
 
-    summary = run_pretrain(data, out, metrics, load_params(params))
+    summary = run_pretrain(data, out, metrics, load_params(params).train)
     typer.echo(f"f_psi: {summary['clips']:.0f} clips, last-epoch L1 {summary['reconstruction_l1']:.4f} -> {out}")
 
 
@@ -344,7 +347,7 @@ def train(
     from pipeline.config import load_params
     from pipeline.stages.train import train as run_train
 
-    means = run_train(stage, data, out, metrics, load_params(params), pointmap=pointmap, init=init)
+    means = run_train(stage, data, out, metrics, load_params(params).train, pointmap=pointmap, init=init)
     losses = ", ".join(f"{name} {value:.4f}" for name, value in means.items())
     typer.echo(f"stage {stage}: last-epoch mean losses: {losses} -> {out}")
 
@@ -362,7 +365,7 @@ def evaluate(
     from pipeline.stages.evaluate import evaluate_checkpoint
 
     p = load_params(params)
-    name, scores = evaluate_checkpoint(checkpoint, root, out, metrics, p)
+    name, scores = evaluate_checkpoint(checkpoint, root, out, metrics, p.train, p.evaluate)
     semantic = "--" if scores["semantic"] is None else f"{scores['semantic']:.1f} %"
     typer.echo(
         f"evaluate {name} ({p.evaluate.split.value}, {scores['episodes']} episodes, {scores['decisions']} "

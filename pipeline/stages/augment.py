@@ -18,7 +18,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline.config import LabelParams, Params
+from pipeline.config import AugmentParams, ExecutorParams, LabelParams
 from pipeline.core.augment import (
     AugmentError,
     AugmentTransform,
@@ -89,14 +89,22 @@ class AugmentSummary:
 
 
 def augment(
-    assignments: Path, hulls: Path, review_dir: Path, ingest_dir: Path, raw: Path, out_dir: Path, params: Params
+    assignments: Path,
+    hulls: Path,
+    review_dir: Path,
+    ingest_dir: Path,
+    raw: Path,
+    out_dir: Path,
+    augment: AugmentParams,
+    labels: LabelParams,
+    executor: ExecutorParams,
 ) -> AugmentSummary:
     """Draw, label and (optionally) render every training recording's variants into ``out_dir``."""
     train = train_recordings(assignments)
     recordings = {m.recording_id: m for m in read_records(ingest_dir / "recordings.parquet", RecordingMetadata)}
     if missing := [r for r in train if r not in recordings]:
         raise AugmentError(f"{assignments}: training recordings not ingested: {', '.join(missing)}")
-    p = params.augment
+    p = augment
     jobs = sorted(
         (
             _Job(
@@ -109,7 +117,7 @@ def augment(
                 ingest_dir,
                 raw / r / VIDEO if p.write_frames else None,
                 out_dir,
-                params.labels,
+                labels,
             )
             for r in train
             for i in range(1, p.variants + 1)
@@ -119,7 +127,7 @@ def augment(
     variants: list[AugmentVariant] = []
     episodes: list[Episode] = []
     out_dir.mkdir(parents=True, exist_ok=True)
-    batches = _collect(map_episodes(_augment_job, jobs, params.executor, desc="augment"), variants, episodes)
+    batches = _collect(map_episodes(_augment_job, jobs, executor, desc="augment"), variants, episodes)
     write_table_by_group(batches, Decision, out_dir / "decisions.parquet")
     write_table(variants, AugmentVariant, out_dir / "variants.parquet")
     write_table(episodes, Episode, out_dir / "episodes.parquet")

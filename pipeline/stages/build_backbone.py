@@ -8,14 +8,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pipeline.config import Params
+from training.config import TrainParams
 from training.dataset import EndoCausalDataset
 from training.tiny_backbone import build_tiny_backbone, dataset_corpus
 
 
-def build_backbone(data: Path, out: Path, params: Params) -> str:
+def build_backbone(data: Path, out: Path, train: TrainParams) -> str:
     """Build the backbone from ``data``'s training texts into ``out``; returns a one-line summary."""
-    p = params.train
+    p = train
     corpus = dataset_corpus(EndoCausalDataset(data, "train", history=p.prompt.history), p.prompt.history)
     build_tiny_backbone(out, corpus, p.tiny, p.seed)
     return f"tiny Qwen3-VL (d = {p.tiny.hidden_size}, {p.tiny.layers} layers) from {len(corpus)} texts -> {out}"

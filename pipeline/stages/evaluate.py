@@ -13,13 +13,14 @@ from typing import Any
 
 from tqdm import tqdm
 
-from pipeline.config import Params
+from pipeline.config import EvaluateParams
 from pipeline.evaluation.open_loop import OpenLoopEpisode, episode_decisions, evaluate_episode
 from pipeline.evaluation.scores import confusion_rows, per_state_rows, prediction_rows, scores
 from pipeline.runtime.policy import Policy
 from schemas.atomic import atomic_path
 from schemas.errors import EndoCausalError
 from schemas.vocab import Split
+from training.config import TrainParams
 from training.dataset import EndoCausalDataset
 
 
@@ -27,8 +28,9 @@ class EvaluationError(EndoCausalError, ValueError):
     """Nothing to evaluate: the split has no recorded episode."""
 
 
-def evaluate(policy: Policy, root: Path, split: Split = Split.TEST, history: int = 4) -> list[OpenLoopEpisode]:
-    """Open-loop results of every episode of ``split`` in the assembled dataset at ``root``."""
+def evaluate(policy: Policy, root: Path, split: Split, history: int) -> list[OpenLoopEpisode]:
+    """Open-loop results of every episode of ``split`` in the assembled dataset at ``root``, each observation
+    showing at most ``history`` previous decision frames."""
     dataset = EndoCausalDataset(root, split, history=history)
     episodes = list(episode_decisions(dataset))
     if not episodes:
@@ -65,15 +67,15 @@ def _write_csv(path: Path, header: Sequence[str], rows: Sequence[dict[str, Any]]
 
 
 def evaluate_checkpoint(
-    checkpoint: Path, root: Path, out: Path, metrics: Path, params: Params
+    checkpoint: Path, root: Path, out: Path, metrics: Path, train: TrainParams, evaluation: EvaluateParams
 ) -> tuple[str, dict[str, Any]]:
-    """The evaluate stage: score a trained StenoVLA-3D on ``evaluate.split`` and write the report; returns
-    (policy name, scores)."""
+    """The evaluate stage: score a trained StenoVLA-3D on ``evaluation.split`` (params ``evaluate``), decoding by
+    ``train``, and write the report; returns (policy name, scores)."""
     if not checkpoint.is_dir():
         raise EvaluationError(f"--checkpoint {checkpoint}: no such directory (train it with dvc repro train)")
     from training.policy import StenoVLAPolicy
 
-    policy = StenoVLAPolicy.from_checkpoint(checkpoint, params)
-    results = evaluate(policy, root, params.evaluate.split, history=policy.history)
+    policy = StenoVLAPolicy.from_checkpoint(checkpoint, train)
+    results = evaluate(policy, root, evaluation.split, history=policy.history)
     scores = write_evaluation(results, out, metrics, reasoning_trained=policy.model.spec.ablation.reasoning)
     return policy.name, scores

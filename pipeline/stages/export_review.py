@@ -21,7 +21,7 @@ import cv2
 from annotator.coco import coco_review_task, write_coco
 from annotator.cvat import CvatTag, proposal_review_task, write_cvat_video
 from annotator.labelstudio import LABEL_CONFIG, labelstudio_tasks
-from pipeline.config import Params
+from pipeline.config import ReviewExportParams
 from pipeline.core.raw_layout import VIDEO
 from pipeline.core.video import iter_video_frames
 from schemas.atomic import atomic_path
@@ -58,7 +58,9 @@ def labelstudio_image_url(recording_id: str, frame_index: int) -> str:
     return f"/data/local-files/?d=frames/{recording_id}/{frame_index:06d}.png"
 
 
-def export_review(proposals_table: Path, ingest_dir: Path, raw_root: Path, out: Path, params: Params) -> int:
+def export_review(
+    proposals_table: Path, ingest_dir: Path, raw_root: Path, out: Path, review_export: ReviewExportParams
+) -> int:
     """Write the review tasks of every recording; returns the number of recordings."""
     recordings = read_records(ingest_dir / "recordings.parquet", RecordingMetadata)
     proposals = read_records(proposals_table, Proposal)
@@ -72,7 +74,7 @@ def export_review(proposals_table: Path, ingest_dir: Path, raw_root: Path, out: 
         proposals,
         {m.recording_id: m for m in recordings},
         labelstudio_image_url,
-        stride=params.review_export.labelstudio_stride,
+        stride=review_export.labelstudio_stride,
     )
     wanted = {(t["data"]["recording_id"], t["data"]["frame_index"]) for t in tasks}
     with atomic_path(out) as tmp:
@@ -81,7 +83,7 @@ def export_review(proposals_table: Path, ingest_dir: Path, raw_root: Path, out: 
         for meta in recordings:
             props = by_recording.get(meta.recording_id, [])
             tags = proposed_events(props, commands[meta.recording_id])
-            task = proposal_review_task(props, meta, tags, as_masks=params.review_export.cvat_masks)
+            task = proposal_review_task(props, meta, tags, as_masks=review_export.cvat_masks)
             write_cvat_video(task, tmp / "cvat" / f"{meta.recording_id}.xml")
             write_coco(coco_review_task(props, meta), tmp / "coco" / f"{meta.recording_id}.json")
             _write_frames(

@@ -14,7 +14,7 @@ from pathlib import Path
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from pipeline.config import Params
+from pipeline.config import ExecutorParams
 from pipeline.core.executor import map_episodes
 from pipeline.core.hulls import RecordingHulls, recording_hulls
 from schemas.records import Hull
@@ -39,12 +39,12 @@ class HullsSummary:
         )
 
 
-def hulls(instances_table: Path, out: Path, params: Params) -> HullsSummary:
+def hulls(instances_table: Path, out: Path, executor: ExecutorParams) -> HullsSummary:
     """Write the convex hull of every reviewed instance in ``instances_table`` to ``out``."""
     ids = pq.read_table(instances_table, columns=["recording_id"]).column("recording_id")
     recordings = sorted(pc.unique(ids).to_pylist())
     summary = HullsSummary(recordings=len(recordings))
-    results = map_episodes(functools.partial(recording_hulls, instances_table), recordings, params.executor, "hulls")
+    results = map_episodes(functools.partial(recording_hulls, instances_table), recordings, executor, "hulls")
     write_table_by_group(_collect(results, summary), Hull, out)
     return summary
 

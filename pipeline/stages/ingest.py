@@ -11,7 +11,7 @@ import functools
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline.config import Params
+from pipeline.config import ExecutorParams, IngestParams
 from pipeline.core.executor import map_episodes
 from pipeline.core.raw_checks import IngestError, check_recording, discover_recordings
 from schemas.atomic import atomic_path
@@ -33,12 +33,12 @@ class IngestSummary:
         )
 
 
-def ingest(raw_root: str | Path, out_dir: str | Path, params: Params) -> IngestSummary:
+def ingest(raw_root: str | Path, out_dir: str | Path, ingest: IngestParams, executor: ExecutorParams) -> IngestSummary:
     """Validate every recording under ``raw_root``; write the three tables to ``out_dir`` atomically."""
     raw_root, out_dir = Path(raw_root), Path(out_dir)
     directories = discover_recordings(raw_root)
-    check = functools.partial(check_recording, expected_fps=params.ingest.fps)
-    checks = list(map_episodes(check, directories, params.executor, desc="ingest"))
+    check = functools.partial(check_recording, expected_fps=ingest.fps)
+    checks = list(map_episodes(check, directories, executor, desc="ingest"))
     problems = [problem for result in checks for problem in result.problems]
     if problems:
         broken = sum(bool(result.problems) for result in checks)

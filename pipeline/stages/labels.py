@@ -10,7 +10,7 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline.config import LabelParams, Params
+from pipeline.config import ExecutorParams, LabelParams
 from pipeline.core.executor import map_episodes
 from pipeline.core.labelling import episode_id, label_episode, read_episode_inputs
 from schemas.records import Decision, Episode, RecordingMetadata
@@ -36,7 +36,9 @@ def _decisions(batches: Iterator[tuple[list[Decision], Episode]], episodes: list
         yield decisions
 
 
-def label(hulls: Path, review_dir: Path, ingest_dir: Path, out_dir: Path, params: Params) -> tuple[int, int]:
+def label(
+    hulls: Path, review_dir: Path, ingest_dir: Path, out_dir: Path, labels: LabelParams, executor: ExecutorParams
+) -> tuple[int, int]:
     """Decisions and episodes tables for every recording; returns (episodes, decisions).
 
     Episodes are labelled in parallel and written one at a time, in recording order, so
@@ -46,10 +48,10 @@ def label(hulls: Path, review_dir: Path, ingest_dir: Path, out_dir: Path, params
         read_records(ingest_dir / "recordings.parquet", RecordingMetadata), key=lambda m: episode_id(m.recording_id)
     )
 
-    jobs = [_Job(m, hulls, review_dir, ingest_dir, params.labels) for m in recordings]
+    jobs = [_Job(m, hulls, review_dir, ingest_dir, labels) for m in recordings]
     episodes: list[Episode] = []
     out_dir.mkdir(parents=True, exist_ok=True)
-    batches = _decisions(map_episodes(_label_job, jobs, params.executor, desc="labels"), episodes)
+    batches = _decisions(map_episodes(_label_job, jobs, executor, desc="labels"), episodes)
     write_table_by_group(batches, Decision, out_dir / "decisions.parquet")
     write_table(episodes, Episode, out_dir / "episodes.parquet")
     return len(episodes), sum(e.n_steps for e in episodes)

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pipeline.config import Params, PointMapParams, params_hash
+from pipeline.config import ExecutorParams, PointMapParams, params_hash
 from pipeline.core.executor import map_episodes
 from pipeline.core.pointmap_views import EpisodeViews, active_views
 from pipeline.core.raw_layout import VIDEO
@@ -40,18 +40,25 @@ class PointMapInputError(EndoCausalError, ValueError):
     """The decisions name a recording that was not ingested, or a video is shorter than its decisions."""
 
 
-def pointmaps(decisions_table: Path, ingest_dir: Path, raw_root: Path, out_dir: Path, params: Params) -> int:
+def pointmaps(
+    decisions_table: Path,
+    ingest_dir: Path,
+    raw_root: Path,
+    out_dir: Path,
+    pointmaps: PointMapParams,
+    executor: ExecutorParams,
+) -> int:
     """Write every original episode's point maps and the index; returns the number of views."""
     recordings = {m.recording_id: m for m in read_records(Path(ingest_dir) / "recordings.parquet", RecordingMetadata)}
-    episodes = active_views(Path(decisions_table), params.pointmaps.frame_stride)
+    episodes = active_views(Path(decisions_table), pointmaps.frame_stride)
     missing = sorted({e.recording_id for e in episodes} - set(recordings))
     if missing:
         raise PointMapInputError(f"{decisions_table}: recordings not in {ingest_dir}: {', '.join(missing)}")
     with atomic_path(out_dir) as tmp:
         tmp.mkdir(parents=True)
         jobs = [(e, recordings[e.recording_id], Path(raw_root) / e.recording_id / VIDEO) for e in episodes]
-        run = functools.partial(_episode_job, params=params.pointmaps, out_dir=tmp)
-        rows = [row for done in map_episodes(run, jobs, params.executor, desc="pointmaps") for row in done]
+        run = functools.partial(_episode_job, params=pointmaps, out_dir=tmp)
+        rows = [row for done in map_episodes(run, jobs, executor, desc="pointmaps") for row in done]
         write_table(rows, PointMapIndex, tmp / INDEX)
     return len(rows)
 

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pipeline.config import Params
+from training.config import TrainParams
 from training.pointmap_encoder import pretrain_pointmap as pretrain
 
 
-def pretrain_pointmap(data: Path, out: Path, metrics: Path, params: Params) -> dict[str, float]:
+def pretrain_pointmap(data: Path, out: Path, metrics: Path, train: TrainParams) -> dict[str, float]:
     """Pretrain on ``data``'s training clips into ``out`` (dvclive under ``metrics``); returns the summary."""
-    return pretrain(data, out, metrics, params.train)
+    return pretrain(data, out, metrics, train)

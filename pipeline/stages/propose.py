@@ -10,7 +10,7 @@ import functools
 from dataclasses import dataclass
 from pathlib import Path
 
-from pipeline.config import Params, ProposeParams
+from pipeline.config import ExecutorParams, ProposeParams
 from pipeline.core.executor import map_episodes
 from pipeline.core.raw_layout import VIDEO
 from pipeline.proposers.base import Proposer
@@ -37,10 +37,10 @@ def _propose_job(job: _Job) -> list[Proposal]:
     return list(recording_proposals(proposer, job.metadata, job.video, job.params))
 
 
-def propose(recordings_table: Path, raw_root: Path, out: Path, params: Params) -> int:
+def propose(recordings_table: Path, raw_root: Path, out: Path, propose: ProposeParams, executor: ExecutorParams) -> int:
     """Proposals for every ingested recording, one worker process per recording at a time."""
     recordings = read_records(recordings_table, RecordingMetadata)
-    jobs = [_Job(m, raw_root / m.recording_id / VIDEO, params.propose) for m in recordings]
-    proposals = [p for batch in map_episodes(_propose_job, jobs, params.executor, desc="propose") for p in batch]
+    jobs = [_Job(m, raw_root / m.recording_id / VIDEO, propose) for m in recordings]
+    proposals = [p for batch in map_episodes(_propose_job, jobs, executor, desc="propose") for p in batch]
     write_table(proposals, Proposal, out)
     return len(proposals)

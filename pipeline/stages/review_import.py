@@ -19,7 +19,7 @@ from annotator.cvat_import import read_cvat
 from annotator.labelstudio import read_labelstudio_export
 from annotator.matching import review_annotations
 from annotator.review import ImportFailed, ImportProblem, ImportResult, ReviewedEvent
-from pipeline.config import Params, ReviewParams
+from pipeline.config import ReviewParams
 from schemas.atomic import atomic_path
 from schemas.records import Event, InstanceAnnotation, Proposal, RecordingMetadata
 from schemas.tables import read_records, write_table
@@ -114,14 +114,14 @@ def _event(e: ReviewedEvent) -> Event:
 
 
 def review_import(
-    review_dir: Path, ingest_dir: Path, proposals_table: Path, out: Path, params: Params
+    review_dir: Path, ingest_dir: Path, proposals_table: Path, out: Path, review: ReviewParams
 ) -> ReviewSummary:
     recordings = read_records(ingest_dir / "recordings.parquet", RecordingMetadata)
-    imported = import_reviews(review_dir, recordings, params.review)
+    imported = import_reviews(review_dir, recordings, review)
     seen = imported.reviewed_frames or set()
     proposals = [p for p in read_records(proposals_table, Proposal) if (p.recording_id, p.frame_index) in seen]
     size = {m.recording_id: (m.height, m.width) for m in recordings}
-    instances = review_annotations(imported.instances, proposals, params.review, size)
+    instances = review_annotations(imported.instances, proposals, review, size)
     events = [_event(e) for e in imported.events]
     problems = imported.problems
     with atomic_path(out) as tmp:

@@ -103,7 +103,7 @@ def _stenovla(checkpoint: Path, params: Params) -> Policy:
     if checkpoint not in _LOADED:
         from training.policy import StenoVLAPolicy
 
-        policy = StenoVLAPolicy.from_checkpoint(checkpoint, params)
+        policy = StenoVLAPolicy.from_checkpoint(checkpoint, params.train)
         if policy.history > params.runtime.history:
             raise TrialError(
                 f"{checkpoint}: the model's prompt shows {policy.history} past frames, "

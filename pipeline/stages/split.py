@@ -14,7 +14,7 @@ from typing import TypeVar
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from pipeline.config import Params
+from pipeline.config import SplitParams
 from pipeline.core.split import SplitError, assign_splits, check_leakage
 from schemas.atomic import atomic_path
 from schemas.records import Decision, Record, RecordingMetadata
@@ -38,7 +38,7 @@ class SplitSummary:
         return f"split: {', '.join(parts)} -> {self.out_dir}"
 
 
-def split(recordings_table: Path, decisions_table: Path, out_dir: Path, params: Params) -> SplitSummary:
+def split(recordings_table: Path, decisions_table: Path, out_dir: Path, split: SplitParams) -> SplitSummary:
     """Write ``assignments.parquet`` and ``decisions.parquet`` (every decision with its split)
     to ``out_dir``, replaced atomically, and fail on leakage in what was written.
 
@@ -47,7 +47,7 @@ def split(recordings_table: Path, decisions_table: Path, out_dir: Path, params: 
     """
     recordings = read_records(recordings_table, RecordingMetadata)
     organs = {m.recording_id: m.organ for m in recordings}
-    splits = assign_splits(organs, params.split.seed, params.split.fractions)
+    splits = assign_splits(organs, split.seed, split.fractions)
     keys = pq.read_table(decisions_table, columns=["episode_id", "recording_id"])
     unknown = sorted(set(pc.unique(keys["recording_id"]).to_pylist()) - set(splits))
     if unknown:

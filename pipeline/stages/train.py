@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from pipeline.config import Params
+from training.config import TrainParams
 from training.train import train_stage
 
 
 def train(
-    stage: int, data: Path, out: Path, metrics: Path, params: Params, pointmap: Path | None, init: Path | None
+    stage: int, data: Path, out: Path, metrics: Path, train: TrainParams, pointmap: Path | None, init: Path | None
 ) -> dict[str, float]:
     """Train ``stage`` (1: from the pretrained f_psi ``pointmap``; 2: from the stage 1 checkpoint ``init``)."""
-    return train_stage(params.train, stage, data, out, metrics, encoder_dir=pointmap, init=init)
+    return train_stage(train, stage, data, out, metrics, encoder_dir=pointmap, init=init)

@@ -180,8 +180,18 @@ def bench_labels(params: Params, out: Path, episodes: int, frames: int) -> list[
     ]
     total = data.episodes * data.frames
     for name, run in (
-        ("hulls", lambda: hulls(data.review / "instances.parquet", out / "labels" / "hulls.parquet", params)),
-        ("labels", lambda: label(out / "labels" / "hulls.parquet", data.review, data.ingest, out / "labels", params)),
+        ("hulls", lambda: hulls(data.review / "instances.parquet", out / "labels" / "hulls.parquet", params.executor)),
+        (
+            "labels",
+            lambda: label(
+                out / "labels" / "hulls.parquet",
+                data.review,
+                data.ingest,
+                out / "labels",
+                params.labels,
+                params.executor,
+            ),
+        ),
     ):
         start = time.perf_counter()
         run()
