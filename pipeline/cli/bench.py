@@ -10,7 +10,7 @@ from pipeline.cli.app import PARAMS, app, fail
 from schemas.vocab import Precision, Split
 
 bench_app = typer.Typer(no_args_is_help=True, help="Throughput benchmarks.")
-app.add_typer(bench_app, name="bench")
+app.add_typer(bench_app, name="bench", rich_help_panel="Benchmarks")
 
 
 @bench_app.command("render")

@@ -15,12 +15,14 @@ from pipeline.cli.app import PARAMS, app, fail
 from schemas.errors import EndoCausalError
 from schemas.vocab import PolicyName, TrialBackend
 
+PANEL = "Stages (one per DVC stage)"
+
 
 def _path(help_text: str, *names: str) -> Path:
     return typer.Option(..., *names, help=help_text)
 
 
-@app.command()
+@app.command(rich_help_panel=PANEL)
 def sample(
     out: Path = _path("raw recordings, in the lab layout"),
     annotations: Path = _path("reviewed CVAT XML, one per recording"),
@@ -34,7 +36,7 @@ def sample(
     write_sample(load_params(params), out, annotations, groundtruth)
 
 
-@app.command()
+@app.command(rich_help_panel=PANEL)
 def ingest(
     raw: Path = _path("raw recordings, one directory each"),
     out: Path = _path("output directory (replaced atomically)"),
@@ -48,7 +50,7 @@ def ingest(
     typer.echo(str(run_ingest(raw, out, p.ingest, p.executor)))
 
 
-@app.command()
+@app.command(rich_help_panel=PANEL)
 def propose(
     ingest_dir: Path = _path("ingest outputs", "--ingest"),
     raw: Path = _path("raw recordings"),
@@ -64,7 +66,7 @@ def propose(
     typer.echo(f"propose ({p.propose.backend.value}): {n} proposals -> {out}")
 
 
-@app.command("export-review")
+@app.command("export-review", rich_help_panel=PANEL)
 def export_review(
     proposals: Path = _path("proposals table"),
     ingest_dir: Path = _path("ingest outputs", "--ingest"),
@@ -80,7 +82,7 @@ def export_review(
     typer.echo(f"export-review: {n} recordings -> {out}")
 
 
-@app.command("review-import")
+@app.command("review-import", rich_help_panel=PANEL)
 def review_import(
     reviewed: Path = typer.Option(None, help="reviewed files (default: params review.dir)"),
     ingest_dir: Path = _path("ingest outputs", "--ingest"),
@@ -99,7 +101,7 @@ def review_import(
     typer.echo(str(run_import(reviewed or Path(review.dir), ingest_dir, proposals, out, review)))
 
 
-@app.command()
+@app.command(rich_help_panel=PANEL)
 def hulls(
     instances: Path = _path("reviewed instances table"),
     out: Path = _path("convex hulls table"),
@@ -112,7 +114,7 @@ def hulls(
     typer.echo(f"{run_hulls(instances, out, load_params(params).executor)} -> {out}")
 
 
-@app.command()
+@app.command(rich_help_panel=PANEL)
 def labels(
     hulls: Path = _path("convex hulls of the reviewed instances"),
     review: Path = _path("review-import outputs (events, instances)"),
@@ -129,7 +131,7 @@ def labels(
     typer.echo(f"labels: {episodes} episodes, {decisions} decision steps -> {out}")
 
 
-@app.command()
+@app.command(rich_help_panel=PANEL)
 def split(
     recordings: Path = _path("ingested recordings table"),
     decisions: Path = _path("decisions table"),
@@ -143,7 +145,7 @@ def split(
     typer.echo(str(run_split(recordings, decisions, out, load_params(params).split)))
 
 
-@app.command()
+@app.command(rich_help_panel=PANEL)
 def augment(
     assignments: Path = _path("split assignments table"),
     hulls: Path = _path("convex hulls of the reviewed instances"),
@@ -163,7 +165,7 @@ def augment(
 
 
 pointmaps_app = typer.Typer(help="Point maps of the reconstruction-active frames (SPEC 3.16), and their depth error.")
-app.add_typer(pointmaps_app, name="pointmaps")
+app.add_typer(pointmaps_app, name="pointmaps", rich_help_panel=PANEL)
 
 
 @pointmaps_app.callback(invoke_without_command=True)
@@ -193,7 +195,7 @@ def pointmaps(
     typer.echo(f"pointmaps ({p.pointmaps.backend}): {views} views -> {out}")
 
 
-@app.command()
+@app.command(rich_help_panel=PANEL)
 def assemble(
     ingest_dir: Path = _path("ingest outputs", "--ingest"),
     raw: Path = _path("raw recordings (the frames)"),
@@ -220,7 +222,7 @@ def assemble(
     )
 
 
-@app.command("export-lerobot")
+@app.command("export-lerobot", rich_help_panel=PANEL)
 def export_lerobot(
     root: Path = _path("the assembled dataset", "--dataset"),
     out: Path = _path("the LeRobot v3.0 dataset folder (replaced)"),
@@ -238,7 +240,7 @@ def export_lerobot(
     )
 
 
-@app.command()
+@app.command(rich_help_panel=PANEL)
 def audit(
     dataset: Path = typer.Argument(..., help="the assembled dataset"),
     raw: Path = _path("raw recordings (manifest paths are relative to it)"),
@@ -263,7 +265,7 @@ def audit(
     fail(f"audit failed: {len(result.violations)} violation(s) in {dataset} -> {report}")
 
 
-@app.command("robot-trial")
+@app.command("robot-trial", rich_help_panel=PANEL)
 def robot_trial(
     policy: PolicyName = typer.Option(PolicyName.EXPERT, help="who drives: the rule-based expert or StenoVLA-3D"),
     backend: TrialBackend = typer.Option(TrialBackend.SIM, help="the phantom simulator or the lab robot"),
@@ -305,7 +307,7 @@ def robot_trial(
     typer.echo(f"robot-trial {policy} (hardware{', dry run' if dry_run else ''}): {log['end']} -> {out}")
 
 
-@app.command("build-backbone")
+@app.command("build-backbone", rich_help_panel=PANEL)
 def build_backbone(
     data: Path = _path("dataset whose training texts the tokenizer learns"),
     out: Path = _path("model directory for from_pretrained (replaced)"),
@@ -318,7 +320,7 @@ def build_backbone(
     typer.echo(run_build(data, out, load_params(params).train))
 
 
-@app.command("pretrain-pointmap")
+@app.command("pretrain-pointmap", rich_help_panel=PANEL)
 def pretrain_pointmap(
     data: Path = _path("the assembled dataset"),
     out: Path = _path("the frozen f_psi (replaced)"),
@@ -333,7 +335,7 @@ def pretrain_pointmap(
     typer.echo(f"f_psi: {summary['clips']:.0f} clips, last-epoch L1 {summary['reconstruction_l1']:.4f} -> {out}")
 
 
-@app.command()
+@app.command(rich_help_panel=PANEL)
 def train(
     stage: int = typer.Option(..., min=1, max=2, help="1: new LoRA and modules; 2: continue from --init"),
     data: Path = _path("the assembled dataset"),
@@ -352,7 +354,7 @@ def train(
     typer.echo(f"stage {stage}: last-epoch mean losses: {losses} -> {out}")
 
 
-@app.command()
+@app.command(rich_help_panel=PANEL)
 def evaluate(
     checkpoint: Path = _path("a trained StenoVLA-3D checkpoint directory"),
     root: Path = _path("the assembled dataset", "--dataset"),
@@ -374,7 +376,7 @@ def evaluate(
     )
 
 
-@app.command()
+@app.command(rich_help_panel=PANEL)
 def results(
     metrics: list[Path] = typer.Argument(..., help="metrics/robot_trial_<policy>.json, one per policy"),
     out: Path = _path("the Markdown table"),

@@ -10,10 +10,12 @@ import typer
 from pipeline.cli.app import PARAMS, app, fail
 from pipeline.cli.stages import pointmaps_app
 
+PANEL = "Tools"
+
 schema_app = typer.Typer(no_args_is_help=True, help="Data contracts for auditors.")
 proposals_app = typer.Typer(no_args_is_help=True, help="Proposal quality figures.")
-app.add_typer(schema_app, name="schema")
-app.add_typer(proposals_app, name="proposals")
+app.add_typer(schema_app, name="schema", rich_help_panel=PANEL)
+app.add_typer(proposals_app, name="proposals", rich_help_panel=PANEL)
 
 
 @schema_app.command("export")
@@ -25,7 +27,7 @@ def schema_export(out: Path = typer.Argument(..., help="directory for the JSON S
     typer.echo(f"wrote {len(written)} files to {out}")
 
 
-@app.command()
+@app.command(rich_help_panel=PANEL)
 def provenance(
     episode: str = typer.Argument(None, help="episode id, e.g. sim-000-esophagus-original"),
     step: int = typer.Argument(None, help="decision step k (frame 4(k-1)); with EPISODE"),
@@ -108,7 +110,7 @@ def pointmaps_error(
     typer.echo(format_errors(backend_errors(load_params(params).pointmaps, sequences)))
 
 
-@app.command("dvc-deps")
+@app.command("dvc-deps", rich_help_panel=PANEL)
 def dvc_deps(
     write: bool = typer.Option(False, "--write", help="rewrite dvc.yaml's code deps to what each stage imports"),
     root: Path = typer.Option(Path("."), help="the project (dvc.yaml, the packages)"),
