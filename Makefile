@@ -1,31 +1,44 @@
 # The two set-up commands of the README: `make demo` and `make test`.
 # Both create the environment on a fresh machine, install, and run.
+#
+# Every environment installs from a lock with hashes (requirements/*.lock, for CPython 3.11
+# on x86_64 Linux), so two machines a month apart get the same packages. To change a pin:
+# edit pyproject.toml (main environment) or requirements/*.in (the other two), run
+# `make lock`, and commit the changed locks; the next `make` reinstalls what a lock changed.
+# `make lock` keeps every other pin; `make lock LOCK_ARGS=--upgrade` moves them all forward.
 PYTHON ?= python3.11
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+RUN    := PATH="$(CURDIR)/$(BIN):$$PATH"
 
-.PHONY: demo test test-slow bench clean-env
+.PHONY: demo test test-slow bench lock clean-env
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --upgrade pip
 
-$(STAMP): pyproject.toml | $(BIN)/python
-	$(BIN)/pip install --quiet -e '.[dev]'
+# The lock holds pip and the build backend too, so the editable install of the project itself
+# (no dependencies: the lock has them) downloads nothing unlocked. `pip check` fails when
+# pyproject.toml asks for a package that main.lock lacks, that is, when `make lock` was forgotten.
+$(STAMP): requirements/main.lock pyproject.toml | $(BIN)/python
+	$(BIN)/pip install --quiet --require-hashes -r requirements/main.lock
+	$(BIN)/pip install --quiet --no-deps --no-build-isolation -e .
+	$(BIN)/pip check
 	touch $(STAMP)
 
 ## Build the dataset on the embedded sample phantom data (dvc repro).
 demo: $(STAMP)
-	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/dvc repro
-	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/dvc metrics show
+	$(RUN) $(BIN)/dvc repro
+	$(RUN) $(BIN)/dvc metrics show
 
 ## Run the test suite (fast tests, then the slow ones: CI runs both).
 test: $(STAMP)
-	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/pytest
-	$(MAKE) labelstudio-env
-	$(MAKE) da3-env
-	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/pytest -m slow
+	$(RUN) $(BIN)/pytest
+	$(MAKE) test-slow
+
+## The slow end-to-end tests, with the two environments they run against.
+test-slow: $(STAMP) labelstudio-env da3-env
+	$(RUN) $(BIN)/pytest -m slow
 
 ## Throughput benchmarks (never asserted in tests).
 bench: $(STAMP)
@@ -36,34 +49,46 @@ clean-env:
 	rm -rf $(VENV)
 
 ## Label Studio server and SDK for the slow round-trip test, in an environment of their own
-## (about 1 GB; their pins conflict with ours). sentry-sdk 3 crashes label-studio at start-up.
+## (about 1 GB; their pins conflict with ours): requirements/labelstudio.in.
 LS_VENV  := .venv-labelstudio
 LS_STAMP := $(LS_VENV)/.installed
 
 .PHONY: labelstudio-env
 labelstudio-env: $(LS_STAMP)
 
-$(LS_STAMP):
+$(LS_STAMP): requirements/labelstudio.lock
 	$(PYTHON) -m venv $(LS_VENV)
-	$(LS_VENV)/bin/pip install --quiet --upgrade pip
-	$(LS_VENV)/bin/pip install --quiet label-studio==1.23.2 label-studio-sdk==2.1.2 'sentry-sdk<3'
+	$(LS_VENV)/bin/pip install --quiet --require-hashes -r requirements/labelstudio.lock
+	$(LS_VENV)/bin/pip check
 	touch $(LS_STAMP)
 
 ## Depth Anything 3 for the da3 point-map backend, in an environment of its own (about 6 GB,
-## mostly torch). Its declared pins (numpy<2, xformers, open3d, ...) conflict with ours, so it
-## installs without them, plus what the model and its top-level imports need: moviepy 1.0.3
-## (moviepy.editor), and evo without its dependencies (evo.core needs only numpy and scipy).
+## mostly torch). Its declared pins conflict with ours, so depth-anything-3 and evo install
+## without dependencies (da3-nodeps.lock) next to what they need (da3.lock); see da3.in.
 DA3_VENV  := .venv-da3
 DA3_STAMP := $(DA3_VENV)/.installed
 
 .PHONY: da3-env
 da3-env: $(DA3_STAMP)
 
-$(DA3_STAMP):
+$(DA3_STAMP): requirements/da3.lock requirements/da3-nodeps.lock
 	$(PYTHON) -m venv $(DA3_VENV)
-	$(DA3_VENV)/bin/pip install --quiet --upgrade pip
-	$(DA3_VENV)/bin/pip install --quiet torch==2.14.1 torchvision==0.29.1
-	$(DA3_VENV)/bin/pip install --quiet numpy pillow opencv-python-headless omegaconf addict einops \
-		huggingface_hub safetensors moviepy==1.0.3 imageio trimesh plyfile pycolmap matplotlib scipy
-	$(DA3_VENV)/bin/pip install --quiet --no-deps depth-anything-3==0.1.1 evo==1.38.1
+	$(DA3_VENV)/bin/pip install --quiet --require-hashes -r requirements/da3.lock
+	$(DA3_VENV)/bin/pip install --quiet --require-hashes --no-deps -r requirements/da3-nodeps.lock
 	touch $(DA3_STAMP)
+
+## Re-resolve the locks from pyproject.toml and requirements/*.in (needs PyPI). uv, a pinned
+## release in a venv of its own, only resolves; pip installs.
+UV       := $(VENV)/tools/bin/uv
+LOCK     := $(UV) pip compile --quiet --generate-hashes --python-version 3.11 \
+	--python-platform x86_64-manylinux_2_28 --custom-compile-command 'make lock' $(LOCK_ARGS)
+
+$(UV):
+	$(PYTHON) -m venv $(VENV)/tools
+	$(VENV)/tools/bin/pip install --quiet uv==0.13.15
+
+lock: $(UV)
+	$(LOCK) pyproject.toml requirements/main.in --extra dev -o requirements/main.lock
+	$(LOCK) requirements/labelstudio.in -o requirements/labelstudio.lock
+	$(LOCK) requirements/da3.in -o requirements/da3.lock
+	$(LOCK) requirements/da3-nodeps.in --no-deps -o requirements/da3-nodeps.lock
