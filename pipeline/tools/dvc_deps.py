@@ -193,9 +193,9 @@ def _resolved_stages(root: Path) -> Mapping[str, list[tuple[str, list[Any]]]]:
     return stages
 
 
-def stage_deps(root: Path) -> list[StageDeps]:
+def stage_deps(root: Path, graph: ImportGraph | None = None) -> list[StageDeps]:
     """The code closure and listed code deps of every stage in ``root/dvc.yaml``."""
-    graph = ImportGraph(root)
+    graph = graph or ImportGraph(root)
     result = []
     for name, instances in _resolved_stages(root).items():
         closure: set[str] = set()
@@ -233,7 +233,7 @@ def write(root: Path) -> list[str]:
     document = yaml.load(path.read_text())
     changed = []
     graph = ImportGraph(root)
-    for deps in stage_deps(root):
+    for deps in stage_deps(root, graph):
         body = document["stages"][deps.stage]
         body = body.get("do", body)
         wanted = compact(deps.closure, graph)
