@@ -10,31 +10,42 @@ executor:                 # how every per-episode stage runs; results are the sa
 
 sample:                   # the embedded sample: simulated phantom recordings
   recordings: 8           # alternates esophagus / colon; opening shapes cycle over all five
-  max_frames: 520         # an episode longer than this is cut and terminated incomplete
+  max_frames: 720         # an episode longer than this is cut and terminated incomplete
   width: 320
   height: 256
   fps: 20
   incomplete_fraction: 0.25
-  recovery_probability: 0.5   # chance that an episode contains a recovery (backward) segment
-  inspect_probability: 0.6    # chance that the operator pauses to inspect a visible lesion
+  recovery_probability: 0.75  # chance that an episode contains a recovery (backward) segment
+  inspect_probability: 0.8    # chance that the operator pauses to inspect a visible lesion
   distal_confirmation_probability: 0.75
 
 phantom:
   fov_deg: 110            # horizontal field of view of the endoscope camera
-  esophagus:
+  esophagus:               # ranges [low, high] are drawn uniformly per phantom; sources in the README
     radius_mm: 9.0
     length_mm: 230.0
-    curvature_deg_per_100mm: 12.0
+    curvature_deg_per_100mm: 12.0   # gentle background curvature
+    bends: [1, 2]                 # the thoracic curves (aortic arch, left bronchus, hiatus)
+    bend_angle_deg: [10.0, 30.0]
+    bend_length_mm: [40.0, 80.0]
     fold_depth: 0.0
     fold_period_mm: 0.0
+    occluding_folds: [0, 1]       # a mucosal ridge (e.g. a web or the hiatal pinch) that hides part of the lumen
+    occluding_fold_depth: [0.25, 0.4]
   colon:
     radius_mm: 13.0
     length_mm: 260.0
     curvature_deg_per_100mm: 45.0
+    bends: [1, 3]                 # flexures and sigmoid-like turns
+    bend_angle_deg: [40.0, 100.0]
+    bend_length_mm: [30.0, 60.0]
     fold_depth: 0.22
     fold_period_mm: 24.0
+    occluding_folds: [1, 3]       # deep semilunar (haustral) folds over half the circumference
+    occluding_fold_depth: [0.35, 0.6]
   stenosis_radius_fraction: 0.32   # mean throat radius over the normal radius
   stenosis_length_mm: 18.0
+  stenosis_eccentricity: [0.0, 0.45]   # the opening's centre off the lumen axis, fraction of the normal radius
   polyp_radius_mm: [2.2, 4.0]
   polyp_height_mm: [2.0, 4.5]
   ulcer_radius_mm: [2.5, 4.5]
@@ -45,6 +56,15 @@ phantom:
   specular_strength: 0.55
   vignetting: 0.45
   noise_sigma: 0.012
+  tip:                    # the simulated tip (pipeline/phantom/camera.py, simulator.py)
+    entrance_bend_deg: 20.0       # entrance pose per recording: yaw and pitch uniform in +-20
+    entrance_roll_deg: 180.0      # and the roll of the view, uniform in +-180
+    drift_deg_per_mm: [0.1, 0.3]   # the advancing tip's heading drifts at a rate and in a direction drawn ...
+    drift_stretch_mm: [10.0, 35.0] # ... per stretch of this many mm advanced (the shaft's loop settles anew)
+    drift_walk_deg: 3.0           # and the heading random-walks: sd 3 deg per sqrt(mm) advanced
+    free_angle_deg: 25.0          # a forward push advances fully with the way ahead up to 25 deg off the tip's axis,
+    stall_angle_deg: 50.0         # less and less beyond, and not at all from 50 deg (the tip pushes into the wall)
+    lookahead_radii: 2.0          # the way ahead: the centreline two radii on
 
 motors:                   # canonical motor-command mapping gains (SPEC §4, Hardware)
   yaw_deg_per_frame: 0.9
@@ -53,9 +73,18 @@ motors:                   # canonical motor-command mapping gains (SPEC §4, Har
   bend_length_mm: 14.0    # bending section: lateral tip offset per unit bend
   max_bend_deg: 55.0
 
-teleop:
+teleop:                   # the scripted operator (pipeline/phantom/teleop.py); ranges [low, high] drawn per episode
   hold_frames: 4          # the operator re-decides every decision stride
-  tau_px: 28              # the operator centres more tightly than tau_a
+  deadband: [0.25, 0.6]            # the operator's centring tolerance, a fraction of the half-width (320 px: 40-96 px),
+                                   # narrower or wider than labels.tau_a (40 px: 0.25)
+  stenosis_deadband_factor: 0.6    # aligning with and traversing the stenosis, it centres 0.6 x as tightly
+  reaction_delay_decisions: [0, 2] # each decision acts on the view of this many decisions before
+  overshoot_probability: 0.35      # a correction is held too long ...
+  overshoot_decisions: [1, 3]      # ... by 1 to 3 decisions
+  hand_noise_probability: 0.08     # per decision: a spurious steering command in a random direction
+  lapse_probability: 0.03          # per decision: attention lapses, pushing forward while the target drifts
+  lapse_decisions: [3, 8]          # how long a lapse lasts
+  single_axis_probability: 0.8     # per episode: the operator turns one wheel at a time, the larger offset first
   confirm_distance_mm: 70.0
   prepare_distance_mm: 30.0
   usable_view_frames: [8, 20]
@@ -305,6 +334,7 @@ runtime:                  # the closed loop (pipeline/runtime): a decision every
     cy: 127.5
 
 robot_trial:              # endocausal robot-trial --backend sim: closed-loop trials in the phantom simulator
-  seed: 20261212          # draws every trial's phantom (shape, lesions) and start pose
-  trials_per_procedure: 2 # per organ, for the demo; the paper's protocol is 36
+  seed: 20261212          # draws each trial's motion seed (drift, noise), the unseen phantoms and the random policy's moves
+  trials_per_procedure: 2 # seen trials per organ, on the sample's phantoms from their entrance pose (Table I); the paper's protocol is 36
+  unseen_trials_per_procedure: 2  # per organ, on phantoms the sample never used (generalisation, reported apart)
   min_visible_px: 100     # a polyp or ulcer seen this large at a decision is available (must be detected, reported)

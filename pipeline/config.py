@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import hashlib
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import yaml
-from pydantic import BaseModel, Field, ValidationError
+from pydantic import AfterValidator, BaseModel, Field, ValidationError
 
 from pipeline.config_base import Section
 from pipeline.runtime.config import RuntimeParams
@@ -38,22 +38,58 @@ class ExecutorParams(Section):
 
 class SampleParams(Section):
     recordings: int = Field(8, ge=1)
-    max_frames: int = Field(520, ge=40, description="longer episodes are cut and terminated incomplete")
+    max_frames: int = Field(720, ge=40, description="longer episodes are cut and terminated incomplete")
     width: int = Field(320, ge=64)
     height: int = Field(256, ge=64)
     fps: int = Field(20, ge=1)
     incomplete_fraction: float = Field(0.25, ge=0, le=1)
-    recovery_probability: float = Field(0.5, ge=0, le=1)
-    inspect_probability: float = Field(0.6, ge=0, le=1)
+    recovery_probability: float = Field(0.75, ge=0, le=1)
+    inspect_probability: float = Field(0.8, ge=0, le=1)
     distal_confirmation_probability: float = Field(0.75, ge=0, le=1)
 
 
+def _ordered(value: tuple) -> tuple:
+    if value[0] > value[1]:
+        raise ValueError(f"range {list(value)}: low is above high")
+    return value
+
+
+Range = Annotated[tuple[float, float], AfterValidator(_ordered)]  # [low, high]: drawn uniformly
+IntRange = Annotated[
+    tuple[int, int], AfterValidator(_ordered)
+]  # [low, high]: an integer drawn uniformly, both included
+
+
 class OrganParams(Section):
+    """One organ's phantom anatomy (pipeline/phantom/anatomy.py); ranges are drawn per phantom."""
+
     radius_mm: float = Field(gt=0)
     length_mm: float = Field(gt=0)
-    curvature_deg_per_100mm: float = Field(ge=0)
+    curvature_deg_per_100mm: float = Field(ge=0, description="gentle background curvature everywhere")
+    bends: IntRange = Field(description="flexures per phantom (colon) or curves (esophagus), uniform")
+    bend_angle_deg: Range = Field(description="total turn of one bend")
+    bend_length_mm: Range = Field(description="arc length over which a bend turns")
     fold_depth: float = Field(ge=0, lt=1, description="haustral fold depth as a fraction of the radius")
     fold_period_mm: float = Field(ge=0)
+    occluding_folds: IntRange = Field(description="deep semilunar folds per phantom that hide part of the lumen")
+    occluding_fold_depth: Range = Field(description="their depth, a fraction of the radius")
+
+
+class TipParams(Section):
+    """The simulated endoscope tip (pipeline/phantom/camera.py, simulator.py): its entrance pose and motion."""
+
+    entrance_bend_deg: float = Field(20.0, ge=0, lt=90, description="entrance yaw and pitch, uniform in +-this")
+    entrance_roll_deg: float = Field(180.0, ge=0, le=180, description="roll of the view, uniform in +-this")
+    drift_deg_per_mm: Range = Field((0.1, 0.3), description="heading drift of the advancing tip, rate per stretch")
+    drift_stretch_mm: Range = Field(
+        (10.0, 35.0), description="the drift's rate and direction hold this far, then change"
+    )
+    drift_walk_deg: float = Field(
+        3.0, ge=0, description="the heading's random walk while advancing: sd per square root of a mm"
+    )
+    free_angle_deg: float = Field(25.0, ge=0, lt=90, description="the way ahead this far off the axis: full advance")
+    stall_angle_deg: float = Field(50.0, gt=0, lt=90, description="the way ahead this far off the axis: no advance")
+    lookahead_radii: float = Field(2.0, gt=0, description="the way ahead: the centreline this many radii on")
 
 
 class PhantomParams(Section):
@@ -62,6 +98,9 @@ class PhantomParams(Section):
     colon: OrganParams
     stenosis_radius_fraction: float = Field(0.32, gt=0.05, lt=0.9)
     stenosis_length_mm: float = Field(18.0, gt=0)
+    stenosis_eccentricity: Range = Field(
+        (0.0, 0.45), description="the opening's centre off the lumen axis, a fraction of the normal radius"
+    )
     polyp_radius_mm: tuple[float, float] = (2.2, 4.0)
     polyp_height_mm: tuple[float, float] = (2.0, 4.5)
     ulcer_radius_mm: tuple[float, float] = (2.5, 4.5)
@@ -72,6 +111,7 @@ class PhantomParams(Section):
     specular_strength: float = Field(0.55, ge=0)
     vignetting: float = Field(0.45, ge=0, le=1)
     noise_sigma: float = Field(0.012, ge=0)
+    tip: TipParams = TipParams()
 
 
 class MotorParams(Section):
@@ -83,8 +123,24 @@ class MotorParams(Section):
 
 
 class TeleopParams(Section):
-    hold_frames: int = Field(4, ge=1)
-    tau_px: float = Field(28, gt=0)
+    """The scripted teleoperator of the sample (pipeline/phantom/teleop.py); ranges are drawn per episode."""
+
+    hold_frames: int = Field(4, ge=1, description="the operator re-decides every this many frames")
+    deadband: Range = Field(
+        (0.25, 0.6), description="the operator's centring tolerance, a fraction of the image's half-width"
+    )
+    stenosis_deadband_factor: float = Field(
+        0.6, gt=0, le=1, description="aligning with and traversing the stenosis, the operator centres this much tighter"
+    )
+    reaction_delay_decisions: IntRange = Field((0, 2), description="decisions act on a view this old")
+    overshoot_probability: float = Field(0.35, ge=0, le=1, description="a correction held too long")
+    overshoot_decisions: IntRange = Field((1, 3), description="how many decisions too long")
+    hand_noise_probability: float = Field(0.08, ge=0, le=1, description="per decision: a spurious steering command")
+    lapse_probability: float = Field(0.03, ge=0, le=1, description="per decision: attention lapses (forward only)")
+    lapse_decisions: IntRange = Field((3, 8), description="how long a lapse lasts")
+    single_axis_probability: float = Field(
+        0.8, ge=0, le=1, description="per episode: the operator turns one wheel at a time (the larger offset first)"
+    )
     confirm_distance_mm: float = Field(70.0, gt=0)
     prepare_distance_mm: float = Field(30.0, gt=0)
     usable_view_frames: tuple[int, int] = (8, 20)
@@ -303,8 +359,13 @@ class AuditParams(Section):
 class RobotTrialParams(Section):
     """``endocausal robot-trial`` with the simulator backend (pipeline/stages/robot_trial.py)."""
 
-    seed: int = Field(20261212, ge=0, description="draws every trial's phantom and start pose")
-    trials_per_procedure: int = Field(2, ge=1, description="trials per organ; the paper's protocol is 36")
+    seed: int = Field(20261212, ge=0, description="draws the trials' motion seeds, the unseen phantoms, random's moves")
+    trials_per_procedure: int = Field(
+        2, ge=1, description="seen trials per organ, on the sample's phantoms (Table I); the paper's protocol is 36"
+    )
+    unseen_trials_per_procedure: int = Field(
+        2, ge=0, description="trials per organ on phantoms the sample never used (generalisation, reported apart)"
+    )
     min_visible_px: int = Field(100, ge=1, description="a lesion seen this large at a decision is available")
 
 

@@ -39,7 +39,8 @@ def _smoke_training(project: Path) -> None:
 
 
 def copy_project(dest: Path) -> Path:
-    """The project's files in ``dest`` as a new git repository, sampling 2 recordings at 96 x 80."""
+    """The project's files in ``dest`` as a new git repository, sampling 2 recordings at 96 x 80
+    (tau_a scaled with the width)."""
     listing = ["git", "ls-files", "--cached", "--others", "--exclude-standard", "-z"]
     files = subprocess.run(listing, cwd=ROOT, capture_output=True, text=True, check=True).stdout.split("\0")
     for name in filter(None, files):
@@ -47,6 +48,7 @@ def copy_project(dest: Path) -> Path:
             (dest / name).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(ROOT / name, dest / name)
     set_params(dest, sample={"recordings": 2, "width": 96, "height": 80})
+    set_params(dest, labels={"tau_a": 12})  # tau_a is in pixels of the image: 40 at 320 px wide
     set_params(dest, evaluate={"split": "train"})  # both recordings of the copy are in train
     _smoke_training(dest)
     for args in (

@@ -31,9 +31,11 @@ needs_realdata = pytest.mark.skipif(
     not (REALDATA / "MANIFEST.csv").is_file(), reason=f"real frames not found at {REALDATA} (../shared/realdata)"
 )
 
-# Classical backend on the 2-recording 160x128 sample below; measured: lumen 0.591,
-# stenosis 0.471, polyp 0.396, ulcer 0.167. Floors sit 0.05 under.
-FLOORS = {InstanceClass.LUMEN: 0.54, InstanceClass.STENOSIS: 0.42, InstanceClass.POLYP: 0.34, InstanceClass.ULCER: 0.11}
+# Classical backend on the 2-recording 160x128 sample below; measured: lumen 0.407,
+# stenosis 0.387, polyp 0.280, ulcer 0.165, since the phantom asks for steering (off-centre
+# lumen in flexures, folds hiding part of it; before: lumen 0.591, stenosis 0.471, polyp 0.396).
+# Floors sit about 0.04 under.
+FLOORS = {InstanceClass.LUMEN: 0.37, InstanceClass.STENOSIS: 0.35, InstanceClass.POLYP: 0.24, InstanceClass.ULCER: 0.12}
 
 POLYP, ULCER = InstanceClass.POLYP, InstanceClass.ULCER
 

@@ -114,7 +114,8 @@ def test_proposals_on_a_recording_are_deterministic_with_stable_tracks(recording
     assert all(len({p.instance_class for p in first if p.track_id == t}) == 1 for t in {p.track_id for p in first})
     lumen = [p for p in first if p.instance_class is InstanceClass.LUMEN]
     longest = max(np.bincount([p.track_id for p in lumen]))
-    assert len(lumen) > 50 and longest >= 0.5 * len(lumen), "the lumen keeps one track through the approach"
+    # Where a flexure or a fold hides the lumen for longer than track_max_gap, its track restarts.
+    assert len(lumen) > 50 and longest >= 0.4 * len(lumen), "the lumen keeps one track through most of the approach"
 
 
 def test_only_prompted_classes_are_proposed(recording):

@@ -64,7 +64,7 @@ def test_json_chain_of_an_original_sample(dataset: Path):
     event_types = [e["event_type"] for e in doc["events"]]
     assert "usable_view" in event_types and all(e["frame_index"] <= d.frame_index + 3 for e in doc["events"])
     assert doc["rules"]["rule_version"] == d.rule_version and doc["rules"]["params_hash_matches_meta_params"]
-    assert doc["rules"]["params"]["tau_a"] == 40
+    assert doc["rules"]["params"]["tau_a"] == 12  # the project copy's (40 at 320 px wide)
     assert doc["augmentation"] == {"variant": "original"}
     info = json.loads((dataset / "meta/info.json").read_text())
     assert doc["code"]["code_version"] == info["code_version"] and doc["code"]["params_hash"] == info["params_hash"]
@@ -82,7 +82,8 @@ def test_augmented_sample_carries_its_transform_and_moved_hulls(dataset: Path):
 
 
 def test_point_maps_of_a_geometry_step(dataset: Path):
-    d = next(d for d in read_records(dataset / "tables/decisions.parquet", SplitDecision) if d.geometry_available)
+    decisions = read_records(dataset / "tables/decisions.parquet", SplitDecision)
+    d = next(d for d in decisions if d.geometry_available and not d.is_transition)
     doc = json.loads(_provenance(dataset, d.episode_id, str(d.step), "--json").output)
     maps = doc["pointmaps"]
     assert maps["estimator"] == "photometric" and "embedded default" in maps["checkpoint_sha256"]
@@ -109,10 +110,13 @@ def test_errors_name_what_is_missing(dataset: Path):
     decisions = read_records(dataset / "tables/decisions.parquet", SplitDecision)
     d = next(d for d in decisions if not d.is_transition)
     strides = {(x.episode_id, x.step) for x in decisions if not x.is_transition}
-    t = next(t for t in decisions if t.is_transition and (t.episode_id, t.step) not in strides)
-    only = _provenance(dataset, t.episode_id, str(t.step))
-    assert only.exit_code == 1 and "has only a transition sample (pass --transition)" in only.output
-    assert _provenance(dataset, t.episode_id, str(t.step), "--transition").exit_code == 0
+    # an off-stride usable view before the first decision step is a step with only a transition sample
+    for t in (t for t in decisions if t.is_transition and (t.episode_id, t.step) not in strides):
+        only = _provenance(dataset, t.episode_id, str(t.step))
+        assert only.exit_code == 1 and "has only a transition sample (pass --transition)" in only.output
+        assert _provenance(dataset, t.episode_id, str(t.step), "--transition").exit_code == 0
+    transition = next(t for t in decisions if t.is_transition)
+    assert _provenance(dataset, transition.episode_id, str(transition.step), "--transition").exit_code == 0
     out_of_range = _provenance(dataset, d.episode_id, "100000")
     assert out_of_range.exit_code == 1 and f"episode {d.episode_id} has no step 100000 (steps" in out_of_range.output
     unused = _provenance(dataset, d.episode_id, str(d.step), "--instance", "not-an-annotation")

@@ -23,6 +23,9 @@ TEX_N_THETA = 512  # texture resolution around the circumference
 START_MM = 8.0  # where the endoscope tip starts
 STENOSIS_AT = 0.58  # stenosis centre as a fraction of the phantom length
 SHOULDER_FRACTION = 0.6  # the narrowing's shoulders either side, as a fraction of the stenosis length
+MAX_THROAT_FRACTION = 0.92  # an (eccentric) opening stays inside this share of the normal radius
+BEND_KEEP_CLEAR_MM = 25.0  # no bend or occluding fold this near the entrance or the stenosis
+FOLD_WIDTH_MM = (1.5, 3.0)  # an occluding fold's half-thickness along the lumen
 
 
 @dataclass(frozen=True)
@@ -43,11 +46,33 @@ class Ulcer:
 
 
 @dataclass(frozen=True)
+class OccludingFold:
+    """A deep semilunar fold at ``s_mm`` on the ``theta`` side that hides part of the lumen beyond it."""
+
+    s_mm: float
+    theta: float
+    depth: float  # fraction of the radius
+    width_mm: float
+
+
+@dataclass(frozen=True)
+class Bend:
+    """A flexure of the centreline: it turns by ``angle_deg`` over ``length_mm`` around ``s_mm``,
+    toward ``direction`` (radians in the local N-B plane)."""
+
+    s_mm: float
+    length_mm: float
+    angle_deg: float
+    direction: float
+
+
+@dataclass(frozen=True)
 class Stenosis:
     s_mm: float
     length_mm: float
     shape: OpeningShape
     throat_radius_mm: np.ndarray  # (N_THETA,) radius of the opening cross-section
+    offset_mm: tuple[float, float] = (0.0, 0.0)  # the opening's centre off the lumen axis, in the local (N, B) plane
 
     @property
     def entry_mm(self) -> float:
@@ -79,6 +104,8 @@ class Anatomy:
     polyps: tuple[Polyp, ...]
     ulcers: tuple[Ulcer, ...]
     stenosis: Stenosis
+    bends: tuple[Bend, ...] = ()
+    folds: tuple[OccludingFold, ...] = ()
 
     @property
     def n_rows(self) -> int:
@@ -151,6 +178,43 @@ def opening_profile(shape: OpeningShape, mean_radius: float, rng: np.random.Gene
     return (mean_radius * prof).astype(np.float64)
 
 
+_CONVEX = frozenset({OpeningShape.CIRCULAR, OpeningShape.ELLIPTICAL, OpeningShape.SLIT_LIKE})
+
+
+def eccentric_profile(
+    profile: np.ndarray, shape: OpeningShape, eccentricity_mm: float, direction: float
+) -> tuple[np.ndarray, tuple[float, float]]:
+    """The opening ``profile`` (radius over theta about its own centre) moved ``eccentricity_mm``
+    off the lumen axis toward ``direction``, as a radius over theta about the axis.
+
+    The axis stays inside the opening (a convex opening keeps 0.8 of its depth behind it, the
+    others 0.5 of their narrowest radius), so the opening is star-shaped about it."""
+    theta = np.linspace(-np.pi, np.pi, N_THETA, endpoint=False)
+    behind = profile[np.argmin(np.abs(_wrap(theta - direction - np.pi)))]
+    e = min(eccentricity_mm, 0.8 * behind if shape in _CONVEX else 0.5 * float(profile.min()))
+    cx, cy = e * np.cos(direction), e * np.sin(direction)
+    fine = np.linspace(-np.pi, np.pi, 8 * N_THETA, endpoint=False)
+    rad = np.interp(fine, theta, profile, period=2 * np.pi)
+    bx, by = cx + rad * np.cos(fine), cy + rad * np.sin(fine)
+    about_axis = np.interp(theta, np.arctan2(by, bx), np.hypot(bx, by), period=2 * np.pi)
+    return about_axis, (float(cx), float(cy))
+
+
+def draw_occluding_folds(op: OrganParams, before_mm: float, rng: np.random.Generator) -> list[OccludingFold]:
+    """The organ's deep folds, between the entrance and ``before_mm`` (short of the stenosis)."""
+    lo, hi = START_MM + BEND_KEEP_CLEAR_MM, before_mm - BEND_KEEP_CLEAR_MM
+    count = int(rng.integers(op.occluding_folds[0], op.occluding_folds[1] + 1))
+    return [
+        OccludingFold(
+            float(rng.uniform(lo, hi)),
+            float(rng.uniform(-np.pi, np.pi)),
+            float(rng.uniform(*op.occluding_fold_depth)),
+            float(rng.uniform(*FOLD_WIDTH_MM)),
+        )
+        for _ in range(count if hi > lo else 0)
+    ]
+
+
 def _wrap(angle: np.ndarray) -> np.ndarray:
     return (angle + np.pi) % (2 * np.pi) - np.pi
 
@@ -169,24 +233,55 @@ def _smooth_noise(rng: np.random.Generator, shape: tuple[int, int], cells: tuple
     return big[: shape[0], pad : pad + shape[1]]
 
 
-def _centreline(length: float, curvature_deg_per_100mm: float, rng: np.random.Generator):
-    n = int(length / DS_MM) + 1
+def draw_bends(op: OrganParams, stenosis_s: float, stenosis_length: float, rng: np.random.Generator) -> list[Bend]:
+    """The organ's bends, drawn from its ranges; none overlaps the start or the stenosis."""
+    bends = []
+    for _ in range(int(rng.integers(op.bends[0], op.bends[1] + 1))):
+        length = float(rng.uniform(*op.bend_length_mm))
+        half = length / 2
+        keep_out = ((0.0, START_MM + BEND_KEEP_CLEAR_MM), _around(stenosis_s, stenosis_length / 2 + BEND_KEEP_CLEAR_MM))
+        lo, hi = half + keep_out[0][1], op.length_mm - half - 20.0
+        for _ in range(20):  # rejection: a centre whose span clears the keep-out zones
+            centre = float(rng.uniform(lo, hi)) if hi > lo else lo
+            span = (centre - half, centre + half)
+            if all(span[1] <= a or span[0] >= b for a, b in keep_out[1:]):
+                break
+        else:
+            continue
+        bends.append(Bend(centre, length, float(rng.uniform(*op.bend_angle_deg)), float(rng.uniform(-np.pi, np.pi))))
+    return bends
+
+
+def _around(centre: float, half: float) -> tuple[float, float]:
+    return centre - half, centre + half
+
+
+def _centreline(op: OrganParams, bends: list[Bend], rng: np.random.Generator):
+    """Centreline samples every DS_MM: gentle background curvature plus the bends, with a
+    parallel-transported frame."""
+    n = int(op.length_mm / DS_MM) + 1
     s = np.arange(n) * DS_MM
-    kappa = np.deg2rad(curvature_deg_per_100mm) / 100.0  # rad per mm
+    kappa = np.deg2rad(op.curvature_deg_per_100mm) / 100.0  # rad per mm
     yaw_rate = np.zeros(n)
     pitch_rate = np.zeros(n)
-    for wavelength in (length / 1.3, length / 2.7):
+    for wavelength in (op.length_mm / 1.3, op.length_mm / 2.7):
         yaw_rate += kappa * np.sin(2 * np.pi * s / wavelength + rng.uniform(0, 2 * np.pi))
         pitch_rate += kappa * np.sin(2 * np.pi * s / wavelength + rng.uniform(0, 2 * np.pi))
-    yaw = np.cumsum(yaw_rate) * DS_MM
-    pitch = np.cumsum(pitch_rate) * DS_MM
-    tangent = np.stack([np.sin(yaw) * np.cos(pitch), -np.sin(pitch), np.cos(yaw) * np.cos(pitch)], axis=1)
+    for bend in bends:  # a raised-cosine curvature bump integrating to the bend's angle
+        x = np.clip((s - bend.s_mm) / bend.length_mm, -0.5, 0.5)
+        bump = np.where(np.abs(s - bend.s_mm) < bend.length_mm / 2, 1 + np.cos(2 * np.pi * x), 0.0) / bend.length_mm
+        rate = np.deg2rad(bend.angle_deg) * bump
+        yaw_rate += rate * np.cos(bend.direction)
+        pitch_rate += rate * np.sin(bend.direction)
+    tangent, normal = np.empty((n, 3)), np.empty((n, 3))
+    t, nrm = np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0])
+    for i in range(n):  # turn the tangent in its own frame; parallel transport: the frame twists as little as possible
+        tangent[i], normal[i] = t, nrm
+        t = t + DS_MM * (yaw_rate[i] * nrm - pitch_rate[i] * np.cross(t, nrm))
+        t /= np.linalg.norm(t)
+        nrm = nrm - (nrm @ t) * t
+        nrm /= np.linalg.norm(nrm)
     centre = np.concatenate([np.zeros((1, 3)), np.cumsum(tangent[:-1] * DS_MM, axis=0)])
-    normal = np.empty_like(tangent)
-    ref = np.array([1.0, 0.0, 0.0])
-    for i in range(n):  # parallel transport: the frame twists as little as possible
-        v = ref - (ref @ tangent[i]) * tangent[i]
-        normal[i] = ref = v / np.linalg.norm(v)
     binormal = np.cross(tangent, normal)
     return s, centre, tangent, normal, binormal
 
@@ -197,7 +292,9 @@ def build_anatomy(
     """A random phantom of one organ with the given opening shape and lesion counts."""
     op: OrganParams = getattr(params, organ.value)
     r0 = op.radius_mm
-    s, centre, tangent, normal, binormal = _centreline(op.length_mm, op.curvature_deg_per_100mm, rng)
+    st_s = STENOSIS_AT * op.length_mm
+    bends = tuple(draw_bends(op, st_s, params.stenosis_length_mm, rng))
+    s, centre, tangent, normal, binormal = _centreline(op, list(bends), rng)
     theta = np.linspace(-np.pi, np.pi, N_THETA, endpoint=False)
     S, TH = np.meshgrid(s, theta, indexing="ij")
 
@@ -209,11 +306,15 @@ def build_anatomy(
         radius *= 1 - op.fold_depth * ridge * taenia
     else:  # longitudinal mucosal folds of the esophagus
         radius *= 1 + 0.035 * np.cos(7 * TH + rng.uniform(0, 2 * np.pi))
+    folds = tuple(draw_occluding_folds(op, st_s - params.stenosis_length_mm, rng))
+    for fold in folds:  # a semilunar shelf over half the circumference
+        ridge = np.exp(-0.5 * ((S - fold.s_mm) / fold.width_mm) ** 2)
+        radius *= 1 - fold.depth * ridge * np.maximum(0.0, np.cos(_wrap(TH - fold.theta))) ** 0.7
 
-    st_s = STENOSIS_AT * op.length_mm
-    stenosis = Stenosis(
-        st_s, params.stenosis_length_mm, shape, opening_profile(shape, params.stenosis_radius_fraction * r0, rng)
-    )
+    eccentricity = float(rng.uniform(*params.stenosis_eccentricity)) * r0
+    profile = opening_profile(shape, params.stenosis_radius_fraction * r0, rng)
+    throat, offset = eccentric_profile(profile, shape, eccentricity, float(rng.uniform(-np.pi, np.pi)))
+    stenosis = Stenosis(st_s, params.stenosis_length_mm, shape, np.minimum(throat, MAX_THROAT_FRACTION * r0), offset)
     ramp = SHOULDER_FRACTION * params.stenosis_length_mm
     x = np.clip((np.abs(s - st_s) - params.stenosis_length_mm / 2) / ramp, 0, 1)
     blend = (1 - x * x * (3 - 2 * x))[:, None]  # 1 inside the stenosis, smooth shoulders
@@ -261,6 +362,8 @@ def build_anatomy(
         polyps,
         ulcers,
         stenosis,
+        bends,
+        folds,
     )
 
 

@@ -1,9 +1,12 @@
 """The endoscope: a pinhole camera at the tip of a 3-DoF bending section.
 
-The tip state is (s, yaw, pitch): insertion depth along the lumen centreline and the
-bending angles relative to the lumen's local frame. Motor commands (the canonical
-mapping of ``pipeline.rules.motor_command``) change that state; ``tip_pose`` turns it into
-a camera pose. Camera axes: x right, y down, z forward (OpenCV).
+The tip state is (s, yaw, pitch, roll): insertion depth along the lumen centreline, the
+bending angles relative to the lumen's local frame, and the roll of the view about the
+shaft (fixed for an episode: the bending planes turn with the camera, so ``right`` always
+moves the image right). Motor commands (the canonical mapping of
+``pipeline.rules.motor_command``) change that state; ``tip_pose`` turns it into a camera
+pose. Pushing forward advances the tip only as far as it points down the lumen
+(``advance_fraction``). Camera axes: x right, y down, z forward (OpenCV).
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ from functools import cached_property
 
 import numpy as np
 
-from pipeline.config import MotorParams
+from pipeline.config import MotorParams, TipParams
 from pipeline.phantom.anatomy import Anatomy
 from pipeline.rules.motor_command import MotorCommand
 
@@ -57,6 +60,7 @@ class TipState:
     s_mm: float
     yaw_deg: float = 0.0
     pitch_deg: float = 0.0
+    roll_deg: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -74,14 +78,18 @@ def _bend_rotation(yaw_deg: float, pitch_deg: float) -> np.ndarray:
     return r_yaw @ r_pitch
 
 
+def _roll(roll_deg: float) -> np.ndarray:
+    """Rotation about the camera's z axis: the view's x axis turned from N toward B."""
+    c, s = np.cos(np.deg2rad(roll_deg)), np.sin(np.deg2rad(roll_deg))
+    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
+
+
 def tip_pose(state: TipState, anatomy: Anatomy, motors: MotorParams) -> Pose:
     """Camera pose of a tip state; the bent tip moves sideways, never into the wall."""
     centre, t, n, b = anatomy.frame_at(state.s_mm)
-    lateral = (
-        0.5
-        * motors.bend_length_mm
-        * np.array([np.sin(np.deg2rad(state.yaw_deg)), -np.sin(np.deg2rad(state.pitch_deg))])
-    )
+    roll = _roll(state.roll_deg)
+    bent = np.array([np.sin(np.deg2rad(state.yaw_deg)), -np.sin(np.deg2rad(state.pitch_deg))])
+    lateral = 0.5 * motors.bend_length_mm * (roll[:2, :2] @ bent)
     rho = float(np.hypot(*lateral))
     if rho > 0:
         wall = float(anatomy.radius_at(state.s_mm, np.arctan2(lateral[1], lateral[0])))
@@ -89,16 +97,41 @@ def tip_pose(state: TipState, anatomy: Anatomy, motors: MotorParams) -> Pose:
         if rho > limit:
             lateral = lateral * (limit / rho)
     local = np.stack([n, b, t], axis=1)
-    return Pose(
-        centre + lateral[0] * n + lateral[1] * b, local @ _bend_rotation(state.yaw_deg, state.pitch_deg), lateral
-    )
+    rotation = local @ roll @ _bend_rotation(state.yaw_deg, state.pitch_deg)
+    return Pose(centre + lateral[0] * n + lateral[1] * b, rotation, lateral)
 
 
-def apply_motor_command(state: TipState, command: MotorCommand, anatomy: Anatomy, motors: MotorParams) -> TipState:
-    """The tip state one frame after executing a canonical motor command."""
+def lumen_angle_deg(pose: Pose, s_mm: float, anatomy: Anatomy, tip: TipParams) -> float:
+    """Angle between the camera's axis and the way ahead (the centreline ``lookahead_radii`` on)."""
+    ahead, *_ = anatomy.frame_at(s_mm + tip.lookahead_radii * anatomy.normal_radius_mm)
+    way = ahead - pose.position
+    cos = float(pose.rotation[:, 2] @ way) / max(float(np.linalg.norm(way)), 1e-9)
+    return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+
+
+def advance_fraction(angle_deg: float, tip: TipParams) -> float:
+    """Share of a forward push that advances the tip: all of it up to ``free_angle_deg`` off
+    the way ahead, falling linearly to none at ``stall_angle_deg`` (the tip pushes into the wall)."""
+    return float(np.clip((tip.stall_angle_deg - angle_deg) / (tip.stall_angle_deg - tip.free_angle_deg), 0.0, 1.0))
+
+
+def apply_motor_command(
+    state: TipState,
+    command: MotorCommand,
+    anatomy: Anatomy,
+    motors: MotorParams,
+    advance: float = 1.0,
+    drift_deg: tuple[float, float] = (0.0, 0.0),
+) -> TipState:
+    """The tip state one frame after executing a canonical motor command; a forward push
+    moves ``advance`` of its stroke and the heading drifts by ``drift_deg`` (yaw, pitch)."""
     limit = motors.max_bend_deg
+    axial = command.axial * motors.axial_mm_per_frame * (advance if command.axial > 0 else 1.0)
     return TipState(
-        s_mm=float(np.clip(state.s_mm + command.axial * motors.axial_mm_per_frame, 1.0, anatomy.length_mm - 20.0)),
-        yaw_deg=float(np.clip(state.yaw_deg + command.yaw * motors.yaw_deg_per_frame, -limit, limit)),
-        pitch_deg=float(np.clip(state.pitch_deg + command.pitch * motors.pitch_deg_per_frame, -limit, limit)),
+        s_mm=float(np.clip(state.s_mm + axial, 1.0, anatomy.length_mm - 20.0)),
+        yaw_deg=float(np.clip(state.yaw_deg + command.yaw * motors.yaw_deg_per_frame + drift_deg[0], -limit, limit)),
+        pitch_deg=float(
+            np.clip(state.pitch_deg + command.pitch * motors.pitch_deg_per_frame + drift_deg[1], -limit, limit)
+        ),
+        roll_deg=state.roll_deg,
     )

@@ -15,7 +15,7 @@ from pipeline.rules.motor_command import motor_command
 from schemas.vocab import MotionAction, OpeningShape, Organ
 
 MAX_ATTEMPTS = 6
-START_BEND_DEG = 8.0  # the start pose's yaw and pitch are drawn in +-this
+_PHANTOM_STREAM, _ENTRANCE_STREAM = 0, 1  # sub-streams of a recording's seed
 
 
 @dataclass(frozen=True)
@@ -46,10 +46,14 @@ class SimulatedEpisode:
 
 
 def simulate_episode(spec: RecordingSpec, params: Params) -> SimulatedEpisode:
-    """Run the teleoperator until it stops; retry with the next seed if it cannot enter."""
+    """Run the teleoperator until it stops; retry with the next operator draw if it cannot enter.
+
+    The phantom and its entrance pose depend on ``spec.seed`` alone (the robot trials meet
+    the same phantom from the same pose); an attempt redraws the operator and the tip's motion.
+    """
     failure: Exception | None = None
     for attempt in range(MAX_ATTEMPTS):
-        rng = np.random.default_rng([spec.seed, attempt])
+        rng = np.random.default_rng([spec.seed, 2 + attempt])
         try:
             return _run(spec, params, rng, attempt)
         except EpisodeFailed as exc:
@@ -57,20 +61,39 @@ def simulate_episode(spec: RecordingSpec, params: Params) -> SimulatedEpisode:
     raise RuntimeError(f"recording {spec.recording_id}: no valid episode in {MAX_ATTEMPTS} attempts: {failure}")
 
 
+def build_phantom(spec: RecordingSpec, params: Params) -> Anatomy:
+    """The phantom ``spec`` asks for; the same seed gives the same phantom."""
+    rng = np.random.default_rng([spec.seed, _PHANTOM_STREAM])
+    return build_anatomy(spec.organ, spec.opening_shape, spec.n_polyps, spec.n_ulcers, params.phantom, rng)
+
+
+def entrance_pose(spec: RecordingSpec, params: Params) -> TipState:
+    """The recording's entrance pose: bend and roll of the view drawn from ``phantom.tip``."""
+    tip = params.phantom.tip
+    rng = np.random.default_rng([spec.seed, _ENTRANCE_STREAM])
+    bend = tip.entrance_bend_deg
+    yaw, pitch = (float(v) for v in rng.uniform(-bend, bend, size=2))
+    return TipState(START_MM, yaw, pitch, float(rng.uniform(-tip.entrance_roll_deg, tip.entrance_roll_deg)))
+
+
 def phantom_simulator(
-    spec: RecordingSpec, params: Params, rng: np.random.Generator, noise_seed: int
+    spec: RecordingSpec, params: Params, motion_seed: int, start: TipState | None = None
 ) -> PhantomSimulator:
-    """A random phantom as ``spec`` asks, with the tip at its entrance in a random bend
-    (yaw and pitch uniform in +-START_BEND_DEG), seen through the sample's camera."""
-    anatomy = build_anatomy(spec.organ, spec.opening_shape, spec.n_polyps, spec.n_ulcers, params.phantom, rng)
+    """The phantom of ``spec`` with the tip at ``start`` (default: its entrance pose), seen
+    through the sample's camera; ``motion_seed`` seeds the tip's drift and the sensor noise."""
     camera = CameraModel.from_fov(params.sample.width, params.sample.height, params.phantom.fov_deg)
-    bend = START_BEND_DEG
-    start = TipState(START_MM, float(rng.uniform(-bend, bend)), float(rng.uniform(-bend, bend)))
-    return PhantomSimulator(anatomy, camera, params.phantom, params.motors, start, noise_seed)
+    return PhantomSimulator(
+        build_phantom(spec, params),
+        camera,
+        params.phantom,
+        params.motors,
+        start if start is not None else entrance_pose(spec, params),
+        motion_seed,
+    )
 
 
 def _run(spec: RecordingSpec, params: Params, rng: np.random.Generator, attempt: int) -> SimulatedEpisode:
-    sim = phantom_simulator(spec, params, rng, noise_seed=spec.seed + attempt)
+    sim = phantom_simulator(spec, params, motion_seed=int(rng.integers(2**31 - 1)))
     anatomy, camera = sim.anatomy, sim.scene.camera
     plan = EpisodePlan.draw(rng, params.sample, params.teleop)
     teleop = ScriptedTeleoperator(anatomy, plan, params.teleop, params.sample.max_frames)

@@ -23,7 +23,9 @@ from pipeline.phantom.camera import CameraModel, Pose
 from schemas.vocab import InstanceClass
 
 MAX_VIEW_MM = 160.0  # rays still inside the lumen beyond this are the dark far lumen
-LUMEN_DEPTH_RADII = 3.5  # lumen mask: rays that reach this many normal radii ahead
+LUMEN_DEPTH_RADII = 3.5  # lumen mask: rays that reach this many normal radii ahead ...
+LUMEN_DEEPEST_FRACTION = 0.75  # ... or, where the tube bends out of sight, 0.75 of the way to the deepest hit
+LUMEN_MIN_RADII = 1.5  # no lumen when even the deepest hit is nearer than this (the tip faces the wall)
 STENOSIS_VIEW_MM = 110.0  # the opening counts as visible when at most this far ahead
 OPENING_MARGIN_MM = 1.5  # a ray must pass this far into the opening plane to belong to it
 
@@ -307,13 +309,16 @@ def opening_plane_mm(anatomy: Anatomy, s_cam: float) -> float | None:
 def instance_map(anatomy: Anatomy, s_cam: float, s_hit: np.ndarray, th_hit: np.ndarray) -> np.ndarray:
     """Instance ids per ray from the tube coordinates of its hit (flat, one per ray)."""
     ids = np.zeros(s_hit.shape, np.uint8)
-    lumen = s_hit > s_cam + LUMEN_DEPTH_RADII * anatomy.normal_radius_mm
+    r0 = anatomy.normal_radius_mm
+    deepest = float(s_hit.max()) - s_cam if s_hit.size else 0.0
+    lumen = s_hit > s_cam + min(LUMEN_DEPTH_RADII * r0, LUMEN_DEEPEST_FRACTION * deepest)
+    if deepest < LUMEN_MIN_RADII * r0:
+        lumen[:] = False
     plane = opening_plane_mm(anatomy, s_cam)
     opening = (s_hit > plane + OPENING_MARGIN_MM) if plane is not None else np.zeros_like(lumen)
     ids[lumen & ~opening] = LUMEN
     ids[opening] = STENOSIS
     wall = np.isfinite(s_hit)
-    r0 = anatomy.normal_radius_mm
     for i, p in enumerate(anatomy.polyps):
         d = np.hypot(s_hit[wall] - p.s_mm, r0 * _wrap(th_hit[wall] - p.theta)) / p.radius_mm
         sel = np.flatnonzero(wall)[d < 0.92]

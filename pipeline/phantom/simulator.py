@@ -10,9 +10,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.config import MotorParams, PhantomParams
+from pipeline.config import MotorParams, PhantomParams, TipParams
 from pipeline.phantom.anatomy import DS_MM, N_THETA, Anatomy
-from pipeline.phantom.camera import MIN_WALL_GAP_MM, CameraModel, Pose, TipState, apply_motor_command, tip_pose
+from pipeline.phantom.camera import (
+    MIN_WALL_GAP_MM,
+    CameraModel,
+    Pose,
+    TipState,
+    advance_fraction,
+    apply_motor_command,
+    lumen_angle_deg,
+    tip_pose,
+)
 from pipeline.phantom.render import RenderResult, Scene, render
 from pipeline.rules.motor_command import MotorCommand
 
@@ -31,6 +40,7 @@ class SimulatorView:
     polyp_clearance_mm: float  # tip to the nearest polyp surface (inf without polyps)
     wall_contact: bool
     polyp_contact: bool
+    lumen_angle_deg: float  # the camera's axis to the way ahead (forward pushes stall at phantom.tip.stall_angle_deg)
 
 
 def _polyp_surface(anatomy: Anatomy) -> np.ndarray:
@@ -46,6 +56,35 @@ def _polyp_surface(anatomy: Anatomy) -> np.ndarray:
     return np.asarray(points).reshape(-1, 3)
 
 
+class TipDrift:
+    """The heading drift of an advancing tip, seeded: over each stretch of ``drift_stretch_mm``
+    (the shaft's loop settling one way, then another) a rate and a direction drawn anew,
+    plus a random walk."""
+
+    def __init__(self, params: TipParams, seed: int):
+        self.params = params
+        self.rng = np.random.default_rng([seed, 7])
+        self._new_stretch()
+
+    def _new_stretch(self) -> None:
+        p = self.params
+        self.rate = float(self.rng.uniform(*p.drift_deg_per_mm))
+        self.direction = float(self.rng.uniform(-np.pi, np.pi))
+        self.stretch_left_mm = float(self.rng.uniform(*p.drift_stretch_mm))
+
+    def step(self, advanced_mm: float) -> tuple[float, float]:
+        """(yaw, pitch) change in degrees over ``advanced_mm`` of forward motion."""
+        if advanced_mm <= 0:
+            return 0.0, 0.0
+        p = self.params
+        self.stretch_left_mm -= advanced_mm
+        if self.stretch_left_mm <= 0:
+            self._new_stretch()
+        noise = self.rng.normal(0.0, p.drift_walk_deg * np.sqrt(advanced_mm), size=2)
+        rate = self.rate * advanced_mm
+        return rate * np.cos(self.direction) + float(noise[0]), rate * np.sin(self.direction) + float(noise[1])
+
+
 class PhantomSimulator:
     """A phantom, an endoscope at its entrance, and the physics of one step."""
 
@@ -56,13 +95,15 @@ class PhantomSimulator:
         phantom: PhantomParams,
         motors: MotorParams,
         start: TipState,
-        noise_seed: int,
+        motion_seed: int,
     ):
         self.anatomy, self.motors = anatomy, motors
         self.scene = Scene(anatomy, camera, phantom)
         self.state = start
         self.frame_index = 0
-        self._noise_seed = noise_seed
+        self.tip = phantom.tip
+        self._noise_seed = motion_seed
+        self._drift = TipDrift(phantom.tip, motion_seed)
         self._polyp_points = _polyp_surface(anatomy)
 
     def observe(self, haze: float = 0.0) -> SimulatorView:
@@ -84,11 +125,18 @@ class PhantomSimulator:
             polyp,
             wall <= MIN_WALL_GAP_MM + 1e-6,
             polyp <= MIN_WALL_GAP_MM,
+            lumen_angle_deg(pose, self.state.s_mm, self.anatomy, self.tip),
         )
 
     def step(self, command: MotorCommand) -> None:
-        """Execute one frame's motor command."""
-        self.state = apply_motor_command(self.state, command, self.anatomy, self.motors)
+        """Execute one frame's motor command: a forward push advances as far as the tip points
+        down the lumen, and the advancing tip's heading drifts."""
+        advance = 1.0
+        if command.axial > 0:
+            pose = tip_pose(self.state, self.anatomy, self.motors)
+            advance = advance_fraction(lumen_angle_deg(pose, self.state.s_mm, self.anatomy, self.tip), self.tip)
+        drift = self._drift.step(max(command.axial, 0.0) * advance * self.motors.axial_mm_per_frame)
+        self.state = apply_motor_command(self.state, command, self.anatomy, self.motors, advance, drift)
         self.frame_index += 1
 
     def _wall_clearance(self, pose: Pose) -> float:

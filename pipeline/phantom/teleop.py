@@ -6,6 +6,11 @@ optionally inspect a lesion, align with the stenosis, prepare entry, traverse, c
 the distal end, return to the normal lumen and stop. It withdraws (``backward``) when the
 view degrades or the wall comes too close, and a share of episodes is aborted after entry
 (incomplete termination). It logs the episode's events as an annotator would mark them.
+
+It steers as a person does, not as the label rule: with its own deadband (drawn per
+episode, narrower or wider than tau_a), on a view a few decisions old (reaction delay),
+holding a correction too long now and then (overshoot), with spurious commands (hand
+noise) and lapses in which it only pushes forward while the target drifts off-centre.
 """
 
 from __future__ import annotations
@@ -28,9 +33,9 @@ from pipeline.phantom.progress import (
 from pipeline.phantom.render import FIRST_POLYP, LUMEN, STENOSIS
 from pipeline.phantom.simulator import SimulatorView
 from pipeline.rules.action import motion_action
-from schemas.vocab import EventType, MotionAction, RecoveryKind, Termination
+from schemas.vocab import STEERING_ACTIONS, EventType, MotionAction, RecoveryKind, Termination
 
-MIN_TARGET_PX = 40  # a target region smaller than this is not steered at
+MIN_TARGET_FRACTION = 0.0005  # a target region smaller than this share of the image is not steered at
 INSPECT_MIN_FRACTION = 0.01
 INSPECT_DECISIONS = 10  # the most decisions an inspection may take
 DISTAL_TO_STOP_FRAMES = 10
@@ -66,11 +71,16 @@ class EpisodePlan:
     distal_confirmation: bool
     smear_start: int | None  # poor-visibility episode (lens smeared), None for none
     smear_frames: int
+    deadband: float  # the operator's centring tolerance in this episode, a fraction of the half-width
+    reaction_delay: int  # decisions between what the operator sees and what it does
+    single_axis: bool  # the operator corrects one axis at a time, the larger offset first
+    seed: int  # the operator's per-decision choices (overshoot, hand noise, lapses)
 
     @classmethod
     def draw(cls, rng: np.random.Generator, sample: SampleParams, teleop: TeleopParams) -> "EpisodePlan":
         lo, hi = teleop.usable_view_frames
         smear = rng.random() < sample.recovery_probability
+        delay_lo, delay_hi = teleop.reaction_delay_decisions
         return cls(
             usable_frame=int(rng.integers(lo, hi + 1)),
             incomplete=bool(rng.random() < sample.incomplete_fraction),
@@ -78,7 +88,11 @@ class EpisodePlan:
             inspect=bool(rng.random() < sample.inspect_probability),
             distal_confirmation=bool(rng.random() < sample.distal_confirmation_probability),
             smear_start=int(rng.integers(60, 160)) if smear else None,
-            smear_frames=int(rng.integers(8, 16)),
+            smear_frames=int(rng.integers(12, 24)),
+            deadband=float(rng.uniform(*teleop.deadband)),
+            reaction_delay=int(rng.integers(delay_lo, delay_hi + 1)),
+            single_axis=bool(rng.random() < teleop.single_axis_probability),
+            seed=int(rng.integers(2**31 - 1)),
         )
 
     def haze(self, frame: int) -> float:
@@ -114,6 +128,13 @@ class ScriptedTeleoperator:
     _inspect_target: int = 0
     _inspect_decisions: int = 0
     _aligned: int = 0
+    _seen: list[tuple[float, float] | None] = field(default_factory=list)  # the target at past decisions
+    _lapse_left: int = 0
+    _overshoot_left: int = 0
+    _rng: np.random.Generator | None = None
+
+    def __post_init__(self) -> None:
+        self._rng = np.random.default_rng(self.plan.seed)
 
     @property
     def done(self) -> bool:
@@ -132,7 +153,7 @@ class ScriptedTeleoperator:
     def _target(self, ids: np.ndarray, order: tuple[int, ...]) -> tuple[float, float] | None:
         for instance in order:
             ys, xs = np.nonzero(ids == instance)
-            if xs.size >= MIN_TARGET_PX:
+            if xs.size >= MIN_TARGET_FRACTION * ids.size:
                 h, w = ids.shape
                 return float(xs.mean() - (w - 1) / 2), float(ys.mean() - (h - 1) / 2)
         return None
@@ -232,17 +253,48 @@ class ScriptedTeleoperator:
                 self._terminate(f, Termination.COMPLETE)
 
     def _decide(self, ids: np.ndarray) -> MotionAction:
-        tau = self.params.tau_px
         if self.phase is Phase.INSPECT:
             target = self._target(ids, (self._inspect_target,))
             self._inspect_decisions += 1
-            action = motion_action(*target, tau) if target else MotionAction.FORWARD
+            action = motion_action(*target, self._deadband_px(ids) / 2) if target else MotionAction.FORWARD
             if target is None or action is MotionAction.FORWARD or self._inspect_decisions >= INSPECT_DECISIONS:
                 self._enter(Phase.EXPLORE, self._phase_start)
             return action
         order = (STENOSIS, LUMEN) if self.phase in (Phase.ALIGN, Phase.PREPARE, Phase.TRAVERSE) else (LUMEN, STENOSIS)
-        target = self._target(ids, order)
-        action = motion_action(*target, tau) if target else MotionAction.FORWARD
+        action = self._steer(self._target(ids, order), self._deadband_px(ids))
         if self.phase is Phase.ALIGN:
             self._aligned = self._aligned + 1 if action is MotionAction.FORWARD else 0
+        return action
+
+    def _deadband_px(self, ids: np.ndarray) -> float:
+        return self.plan.deadband * ids.shape[1] / 2
+
+    def _steer(self, target_now: tuple[float, float] | None, deadband_px: float) -> MotionAction:
+        """The operator's command for the target it saw ``reaction_delay`` decisions ago."""
+        self._seen.append(target_now)
+        target = self._seen[max(0, len(self._seen) - 1 - self.plan.reaction_delay)]
+        previous, p, rng = self._held, self.params, self._rng
+        if self._lapse_left > 0:
+            self._lapse_left -= 1
+            return MotionAction.FORWARD
+        if self._overshoot_left > 0:
+            self._overshoot_left -= 1
+            return previous
+        if rng.random() < p.lapse_probability:
+            self._lapse_left = int(rng.integers(p.lapse_decisions[0], p.lapse_decisions[1] + 1)) - 1
+            return MotionAction.FORWARD
+        if rng.random() < p.hand_noise_probability:
+            return STEERING_ACTIONS[int(rng.integers(len(STEERING_ACTIONS)))]
+        near_stenosis = self.phase in (Phase.ALIGN, Phase.PREPARE, Phase.TRAVERSE)
+        deadband = deadband_px * (p.stenosis_deadband_factor if near_stenosis else 1.0)
+        if target is None:
+            action = MotionAction.FORWARD
+        elif self.plan.single_axis:  # one wheel at a time: the larger offset's axis
+            dx, dy = target
+            action = motion_action(dx, 0.0, deadband) if abs(dx) >= abs(dy) else motion_action(0.0, dy, deadband)
+        else:
+            action = motion_action(*target, deadband)
+        if action is MotionAction.FORWARD and previous in STEERING_ACTIONS and rng.random() < p.overshoot_probability:
+            self._overshoot_left = int(rng.integers(p.overshoot_decisions[0], p.overshoot_decisions[1] + 1)) - 1
+            return previous
         return action

@@ -27,6 +27,7 @@ from pipeline.core.labelling import frame_labels
 from pipeline.phantom.progress import (
     WALL_RECOVERY_FRAMES,
     entered,
+    in_normal_lumen,
     past_stenosis,
     ready_for_entry,
     stenosis_confirmed,
@@ -149,6 +150,7 @@ class ExpertPolicy:
         elif (
             nav is NavigationState.CONFIRM_STENOSIS_END
             and frame - events[EventType.RECONSTRUCTION_STOP] >= teleop.settle_frames
+            and in_normal_lumen(s, stenosis)
         ):
             events[EventType.TERMINATION] = frame
 
