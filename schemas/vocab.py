@@ -78,6 +78,9 @@ class MotionAction(StrEnum):
     STOP = "stop"
 
 
+STEERING_ACTIONS: tuple[MotionAction, ...] = tuple(MotionAction)[:8]  # the eight in-plane (8-connected) actions
+
+
 class ReconstructionAction(StrEnum):
     """The auxiliary reconstruction command (SPEC §3.8)."""
 
@@ -160,6 +163,8 @@ class PolicyName(StrEnum):
 
     EXPERT = "expert"  # the rule-based expert: the labelling rules on the simulator's ground truth
     STENOVLA = "stenovla"  # the trained StenoVLA-3D
+    FORWARD = "forward"  # reference: forward at every decision, stop at the decision budget
+    RANDOM = "random"  # reference: a uniformly random motion action, seeded per trial
 
 
 class TrialBackend(StrEnum):

@@ -10,20 +10,28 @@ from pipeline.evaluation.table_i import PAPER_ROW
 from pipeline.stages.results import write_results
 
 
-def _metrics(policy: str, semantic: float | None, esophag: float, colon: float) -> dict:
+def _metrics(policy: str, semantic: float | None, esophag: float, colon: float, unseen: float | None = 0.0) -> dict:
     row = {"semantic": semantic, "action": semantic, "esophag": esophag, "colon": colon}
     scored = [v for v in row.values() if v is not None]
     return {
         "policy": policy,
-        "trials_per_procedure": 2,
+        "seen": {"trials_per_procedure": 2},
+        "unseen": {"trials_per_procedure": 0 if unseen is None else 3},
         "table_i": row | {"avg": sum(scored) / len(scored)},
+        "generalisation": {"esophag": unseen, "colon": unseen, "avg": unseen},
         "latency_s": {"policy": {"mean": 0.5, "std": 0.1, "n": 9}, "geometry": {"mean": None, "std": None, "n": 0}},
     }
 
 
 def test_rows_follow_the_paper_row_in_the_given_order(tmp_path):
     paths = []
-    for m in (_metrics("stenovla3d", 10.0, 50.0, 0.0), _metrics("expert", None, 100.0, 100.0)):
+    policies = (
+        _metrics("stenovla3d", 10.0, 50.0, 0.0),
+        _metrics("expert", None, 100.0, 100.0, unseen=50.0),
+        _metrics("forward", None, 0.0, 0.0),
+        _metrics("random", None, 0.0, 0.0, unseen=None),
+    )
+    for m in policies:
         paths.append(tmp_path / f"{m['policy']}.json")
         paths[-1].write_text(json.dumps(m))
     table = write_results(paths, tmp_path / "out/table_i.md")
@@ -34,6 +42,16 @@ def test_rows_follow_the_paper_row_in_the_given_order(tmp_path):
     stenovla = "| stenovla3d (simulated phantom) | 10.0 | 10.0 | 50.0 | 0.0 | 17.5 | 2 | decision 0.500 s"
     assert lines[3].startswith(stenovla)
     assert lines[4].startswith("| expert (simulated phantom) | -- | -- | 100.0 | 100.0 | 100.0 | 2 |")
+    assert lines[5].startswith("| forward (simulated phantom) | -- | -- | 0.0 | 0.0 | 0.0 | 2 |")
+    assert lines[6].startswith("| random (simulated phantom) | -- | -- | 0.0 | 0.0 | 0.0 | 2 |")
+    assert lines[7] == "" and lines[8].startswith("| Generalisation (unseen phantoms) | Esophag. | Colon. | Avg. |")
+    assert lines[10:14] == [
+        "| stenovla3d | 0.0 | 0.0 | 0.0 | 3 |",
+        "| expert | 50.0 | 50.0 | 50.0 | 3 |",
+        "| forward | 0.0 | 0.0 | 0.0 | 3 |",
+        "| random | -- | -- | -- | 0 |",
+    ]
+    assert "phantoms used for collection" in table and "never used" in table, "the footnote says which is which"
 
 
 def test_an_unreadable_metrics_file_is_named(tmp_path):

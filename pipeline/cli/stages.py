@@ -267,7 +267,9 @@ def audit(
 
 @app.command("robot-trial", rich_help_panel=PANEL)
 def robot_trial(
-    policy: PolicyName = typer.Option(PolicyName.EXPERT, help="who drives: the rule-based expert or StenoVLA-3D"),
+    policy: PolicyName = typer.Option(
+        PolicyName.EXPERT, help="who drives: the rule-based expert, StenoVLA-3D, or a reference (forward, random)"
+    ),
     backend: TrialBackend = typer.Option(TrialBackend.SIM, help="the phantom simulator or the lab robot"),
     checkpoint: Path = typer.Option(None, help="StenoVLA-3D checkpoint directory (--policy stenovla)"),
     out: Path = typer.Option(None, help="logs and videos (sim: required; hardware: default runs/<policy>-<time>)"),
@@ -293,9 +295,13 @@ def robot_trial(
         if out is None or metrics is None:
             fail("--backend sim needs --out DIR and --metrics FILE")
         result = run_trials(spec, out, metrics, p, open_loop)
-        n = result["trials_per_procedure"]
-        rates = ", ".join(f"{organ} {rate:.1f} %" for organ, rate in result["success"].items())
-        typer.echo(f"robot-trial {policy} (sim, {n} trials per procedure): {rates} -> {out}, {metrics}")
+        for trial_set in ("seen", "unseen"):
+            m = result[trial_set]
+            rates = ", ".join(f"{organ} {rate:.1f} %" for organ, rate in m["success"].items() if rate is not None)
+            typer.echo(
+                f"robot-trial {policy} (sim, {trial_set}, {m['trials_per_procedure']} per procedure): {rates or '--'}"
+            )
+        typer.echo(f"-> {out}, {metrics}")
         return
     from datetime import UTC, datetime
 

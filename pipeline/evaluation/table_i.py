@@ -1,8 +1,10 @@
 """Table I of the paper (Semantic, Action, Esophag., Colon., Avg.) in Markdown, from robot-trial metrics.
 
-Each robot-trial metrics document carries its row (``table_i``, Semantic and Action from that
-policy's open-loop metrics when it has them) and the per-decision latency of the policy and of
-the geometry worker. ``trial_table`` is one policy's table (the robot-trial stage's table.md),
+Each robot-trial metrics document carries its Table I row (``table_i``: Semantic and Action from
+that policy's open-loop metrics when it has them, success on the ``seen`` phantoms, those used for
+collection), its generalisation row (``generalisation``: success on the ``unseen`` phantoms), the
+failures by primary cause of each set, and the per-decision latency of the policy and of the
+geometry worker. ``trial_table`` is one policy's tables (the robot-trial stage's table.md),
 ``results_table`` every policy beside the paper's reference row (reports/table_i.md).
 """
 
@@ -15,11 +17,23 @@ PAPER_ROW = {"semantic": 95.2, "action": 83.4, "esophag": 88.9, "colon": 77.8, "
 PAPER_LATENCY = "VLA 25.2 s, DA3 3.63 s per job (RTX A6000, KV cache off)"  # SPEC §5
 _COLUMNS = ("semantic", "action", "esophag", "colon", "avg")
 _HEADERS = ("Semantic", "Action", "Esophag.", "Colon.", "Avg.")
+_SUCCESS = ("esophag", "colon", "avg")
+_SETS = ("seen", "unseen")
+_CAUSES = ("detection", "reasoning", "navigation", "reporting")
+_FOOTNOTE = (
+    "Table I: Esophag. and Colon. are closed-loop success (%) on the phantoms used for collection "
+    "(the sample's recordings, each trial from the phantom's entrance pose with its own tip drift and "
+    "noise: the paper's protocol); Semantic and Action are open-loop scores on the recorded test episodes "
+    "('--': not evaluated); Avg. is the mean of the scores a row has. "
+    "Generalisation: closed-loop success (%) on phantoms the sample never used (simulation only; the paper "
+    "reports none)."
+)
+_PAPER_NOTE = " The paper's row is from its physical robot, for comparison only."
 
 
-def _cells(row: Mapping[str, float | None]) -> list[str]:
-    """The row's five scores (%) to one decimal, ``--`` where not evaluated."""
-    return ["--" if row[c] is None else f"{row[c]:.1f}" for c in _COLUMNS]
+def _cells(row: Mapping[str, float | None], columns: Sequence[str] = _COLUMNS) -> list[str]:
+    """The row's scores (%) to one decimal, ``--`` where not evaluated."""
+    return ["--" if row[c] is None else f"{row[c]:.1f}" for c in columns]
 
 
 def _line(cells: Sequence[str]) -> str:
@@ -39,18 +53,44 @@ def _latency(metrics: Mapping[str, Any]) -> str:
     return ", ".join(parts) or "--"
 
 
+def _generalisation(trial_metrics: Sequence[Mapping[str, Any]], label: str) -> list[str]:
+    """The unseen-phantom success of each policy."""
+    lines = [_line([label, "Esophag.", "Colon.", "Avg.", "trials per procedure"]), _rule(5)]
+    for m in trial_metrics:
+        n = m["unseen"]["trials_per_procedure"]
+        lines.append(_line([m["policy"], *_cells(m["generalisation"], _SUCCESS), str(n)]))
+    return lines
+
+
+def _failures(metrics: Mapping[str, Any]) -> list[str]:
+    """Failed trials by primary cause, per set and procedure."""
+    lines = [_line(["Set", "Procedure", "trials", "success (%)", *_CAUSES]), _rule(4 + len(_CAUSES))]
+    for trial_set in _SETS:
+        m = metrics[trial_set]
+        for organ, rate in m["success"].items():
+            causes = [str(m["failures"][organ][c]) for c in _CAUSES]
+            success = "--" if rate is None else f"{rate:.1f}"
+            lines.append(_line([trial_set, organ, str(m["trials_per_procedure"]), success, *causes]))
+    return lines
+
+
 def trial_table(metrics: Mapping[str, Any]) -> str:
-    """One policy's Table I row under the paper's header, with what its columns mean."""
-    n = metrics["trials_per_procedure"]
-    return (
-        f"{_line(['Policy', *_HEADERS])}\n{_rule(6)}\n{_line([metrics['policy'], *_cells(metrics['table_i'])])}\n\n"
-        f"Esophag. and Colon.: closed-loop success (%) over {n} simulated trials per procedure; "
-        f"Semantic and Action: open-loop scores on the recorded test episodes ('--': not evaluated).\n"
-    )
+    """One policy's Table I row under the paper's header, its generalisation row, and its failures by cause."""
+    lines = [
+        _line(["Policy", *_HEADERS, "trials per procedure"]),
+        _rule(7),
+        _line([metrics["policy"], *_cells(metrics["table_i"]), str(metrics["seen"]["trials_per_procedure"])]),
+        "",
+        *_generalisation([metrics], "Generalisation (unseen phantoms)"),
+        "",
+        *_failures(metrics),
+    ]
+    return "\n".join(lines) + "\n\n" + _FOOTNOTE + "\n"
 
 
 def results_table(trial_metrics: Sequence[Mapping[str, Any]]) -> str:
-    """The paper's row, then one row per policy with its trial count and latency."""
+    """Table I (the paper's row, then one row per policy with its trial count and latency) and the
+    generalisation table (each policy on the unseen phantoms), with the footnote saying which is which."""
     lines = [
         _line(["Method", *_HEADERS, "trials per procedure", "latency per decision"]),
         _rule(8),
@@ -58,5 +98,7 @@ def results_table(trial_metrics: Sequence[Mapping[str, Any]]) -> str:
     ]
     for m in trial_metrics:
         cells = _cells(m["table_i"])
-        lines.append(_line([f"{m['policy']} (simulated phantom)", *cells, str(m["trials_per_procedure"]), _latency(m)]))
-    return "\n".join(lines) + "\n"
+        n = str(m["seen"]["trials_per_procedure"])
+        lines.append(_line([f"{m['policy']} (simulated phantom)", *cells, n, _latency(m)]))
+    lines += ["", *_generalisation(trial_metrics, "Generalisation (unseen phantoms)")]
+    return "\n".join(lines) + "\n\n" + _FOOTNOTE + _PAPER_NOTE + "\n"

@@ -1,7 +1,18 @@
-"""Closed-loop trials (SPEC §4, Trial success): the phantoms drawn, the judging, the metrics.
+"""Closed-loop trials (SPEC §4, Trial protocol, Trial success): the trials, the judging, the metrics.
 
-Each trial's phantom (opening shape, polyps, ulcers, seed) is drawn from ``robot_trial.seed``.
-A trial is judged from the simulator's ground truth on the five criteria of SPEC §4:
+Two sets of trials per procedure (esophagus, colon), each from its phantom's fixed entrance pose
+(:func:`pipeline.phantom.episode.entrance_pose`):
+
+- ``seen`` (the paper's protocol, Table I): ``robot_trial.trials_per_procedure`` trials on the
+  phantoms used for collection, the sample's recordings of that organ in turn
+  (:func:`pipeline.phantom.recordings.recording_specs`);
+- ``unseen`` (generalisation, reported apart): ``robot_trial.unseen_trials_per_procedure``
+  trials, each on a phantom drawn anew (opening shape, polyps, ulcers, seed) whose seed no
+  recording of the sample has.
+
+Every trial has its own motion seed (the tip's heading drift and the sensor noise), so trials
+on one phantom differ; all draws come from ``robot_trial.seed``. A trial is judged from the
+simulator's ground truth on the five criteria of SPEC §4:
 
 1. ``lesions_detected``: every available polyp or ulcer (seen at least ``min_visible_px``
    large at a decision) is named in the reasoning at a decision where it is in view;
@@ -33,16 +44,23 @@ import numpy as np
 from pipeline.config import Params
 from pipeline.phantom.anatomy import Anatomy
 from pipeline.phantom.episode import RecordingSpec
+from pipeline.phantom.recordings import recording_specs
 from pipeline.phantom.render import STENOSIS, instance_table
 from pipeline.rules.reasoning import named_instances
 from pipeline.rules.report import EpisodeReport
 from pipeline.runtime.loop import DecisionRecord, EpisodeEnd, EpisodeResult
 from pipeline.runtime.sim_backend import FrameTruth
+from schemas.errors import EndoCausalError
 from schemas.vocab import OPENING_SHAPE_CLASSES, InstanceClass, NavigationState, Organ, PolicyName
 
 PROCEDURES = (Organ.ESOPHAGUS, Organ.COLON)
 CRITERIA = ("lesions_detected", "stenosis_kept_in_view", "no_polyp_contact", "stop_in_normal_lumen", "report_correct")
 _CONFIRMED = frozenset(NavigationState) - {NavigationState.EXPLORE_LUMEN}
+
+
+class TrialError(EndoCausalError, ValueError):
+    """The trials cannot run as asked: no phantom to run on, a policy without what it needs, a checkpoint
+    the runtime cannot feed."""
 
 
 class FailureCause(StrEnum):
@@ -86,23 +104,70 @@ class Verdict:
         }
 
 
-def trial_specs(params: Params) -> list[RecordingSpec]:
-    """Every trial's phantom: per organ, a seeded draw of opening shape, lesion counts and seed."""
+class TrialSet(StrEnum):
+    """Which phantoms a trial runs on."""
+
+    SEEN = "seen"  # the phantoms used for collection (the sample's recordings): Table I
+    UNSEEN = "unseen"  # phantoms the sample never used: generalisation
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """One simulated trial: its phantom (a recording's spec) and the seed of the tip's motion and noise."""
+
+    trial_id: str
+    trial_set: TrialSet
+    phantom: RecordingSpec
+    motion_seed: int
+
+
+def _rng(params: Params, trial_set: TrialSet, organ_index: int, i: int) -> np.random.Generator:
+    key = (list(TrialSet).index(trial_set), organ_index, i)
+    return np.random.default_rng(np.random.SeedSequence(params.robot_trial.seed, spawn_key=key))
+
+
+def _seed(rng: np.random.Generator) -> int:
+    return int(rng.integers(0, 2**31 - 1))
+
+
+def seen_trials(params: Params) -> list[TrialSpec]:
+    """Per organ, ``trials_per_procedure`` trials cycling over the sample's recordings of that organ."""
+    recordings = recording_specs(params)
     specs = []
     for organ_index, organ in enumerate(PROCEDURES):
+        phantoms = [r for r in recordings if r.organ is organ]
+        if not phantoms:
+            raise TrialError(f"the sample has no {organ.value} recording to run the seen trials on")
         for i in range(params.robot_trial.trials_per_procedure):
-            rng = np.random.default_rng([params.robot_trial.seed, organ_index, i])
-            specs.append(
-                RecordingSpec(
-                    recording_id=f"trial-{organ.value}-{i:03d}",
-                    organ=organ,
-                    opening_shape=OPENING_SHAPE_CLASSES[int(rng.integers(len(OPENING_SHAPE_CLASSES)))],
-                    n_polyps=int(rng.integers(0, params.phantom.max_polyps + 1)),
-                    n_ulcers=int(rng.integers(0, params.phantom.max_ulcers + 1)),
-                    seed=int(rng.integers(0, 2**31 - 1)),
-                )
-            )
+            rng = _rng(params, TrialSet.SEEN, organ_index, i)
+            trial_id = f"{TrialSet.SEEN.value}-{organ.value}-{i:03d}"
+            specs.append(TrialSpec(trial_id, TrialSet.SEEN, phantoms[i % len(phantoms)], _seed(rng)))
     return specs
+
+
+def unseen_trials(params: Params) -> list[TrialSpec]:
+    """Per organ, ``unseen_trials_per_procedure`` trials, each on a newly drawn phantom (opening shape,
+    lesion counts, a seed no recording of the sample has)."""
+    used = {r.seed for r in recording_specs(params)}
+    specs = []
+    for organ_index, organ in enumerate(PROCEDURES):
+        for i in range(params.robot_trial.unseen_trials_per_procedure):
+            rng = _rng(params, TrialSet.UNSEEN, organ_index, i)
+            trial_id = f"{TrialSet.UNSEEN.value}-{organ.value}-{i:03d}"
+            shape = OPENING_SHAPE_CLASSES[int(rng.integers(len(OPENING_SHAPE_CLASSES)))]
+            n_polyps = int(rng.integers(0, params.phantom.max_polyps + 1))
+            n_ulcers = int(rng.integers(0, params.phantom.max_ulcers + 1))
+            seed = _seed(rng)
+            while seed in used:
+                seed = _seed(rng)
+            phantom = RecordingSpec(trial_id, organ, shape, n_polyps, n_ulcers, seed)
+            specs.append(TrialSpec(trial_id, TrialSet.UNSEEN, phantom, _seed(rng)))
+    return specs
+
+
+def trial_specs(params: Params) -> list[TrialSpec]:
+    """Every simulated trial: the seen set, then the unseen one."""
+    return seen_trials(params) + unseen_trials(params)
 
 
 def judge_trial(result: EpisodeResult, truth: list[FrameTruth], anatomy: Anatomy, min_visible_px: int) -> Verdict:
@@ -177,28 +242,44 @@ def _mean_std(values: list[float]) -> dict[str, float | int | None]:
     }
 
 
-def trial_metrics(policy: PolicyName, trials: list[dict[str, Any]], open_loop: dict[str, Any] | None) -> dict[str, Any]:
-    """Success per procedure (%), failures by primary cause, latency, and the Table I row."""
-    success, failures = {}, {}
+def _set_metrics(trials: list[dict[str, Any]]) -> dict[str, Any]:
+    """Success per procedure (%, ``None`` without trials) and failures by primary cause, of one set."""
+    success: dict[str, float | None] = {}
+    failures = {}
     for organ in PROCEDURES:
         of_organ = [t for t in trials if t["organ"] == organ.value]
-        success[organ.value] = round(100 * sum(t["success"] for t in of_organ) / len(of_organ), 2)
+        success[organ.value] = round(100 * sum(t["success"] for t in of_organ) / len(of_organ), 2) if of_organ else None
         causes = Counter(t["primary_cause"] for t in of_organ if t["primary_cause"])
         failures[organ.value] = {c.value: causes[c.value] for c in FailureCause}
+    return {"trials_per_procedure": len(trials) // len(PROCEDURES), "success": success, "failures": failures}
+
+
+def _avg(row: dict[str, float | None]) -> float | None:
+    """The paper's unweighted mean of the metrics a row has."""
+    scored = [v for v in row.values() if v is not None]
+    return round(sum(scored) / len(scored), 2) if scored else None
+
+
+def trial_metrics(policy: PolicyName, trials: list[dict[str, Any]], open_loop: dict[str, Any] | None) -> dict[str, Any]:
+    """Per set (seen, unseen): success per procedure (%) and failures by primary cause; the Table I row
+    (open-loop scores and the seen success), the generalisation row (unseen success), latency."""
+    sets = {s.value: _set_metrics([t for t in trials if t["set"] == s.value]) for s in TrialSet}
+    seen, unseen = sets[TrialSet.SEEN.value]["success"], sets[TrialSet.UNSEEN.value]["success"]
     row: dict[str, float | None] = {
         "semantic": open_loop["semantic"] if open_loop else None,
         "action": open_loop["action"] if open_loop else None,
-        "esophag": success[Organ.ESOPHAGUS.value],
-        "colon": success[Organ.COLON.value],
+        "esophag": seen[Organ.ESOPHAGUS.value],
+        "colon": seen[Organ.COLON.value],
     }
-    scored = [v for v in row.values() if v is not None]
-    row["avg"] = round(sum(scored) / len(scored), 2)  # the paper's unweighted mean of the reported metrics
+    generalisation: dict[str, float | None] = {
+        "esophag": unseen[Organ.ESOPHAGUS.value],
+        "colon": unseen[Organ.COLON.value],
+    }
     return {
         "policy": policy.value,
-        "trials_per_procedure": len(trials) // len(PROCEDURES),
-        "success": success,
-        "failures": failures,
-        "table_i": row,
+        **sets,
+        "table_i": row | {"avg": _avg(row)},
+        "generalisation": generalisation | {"avg": _avg(generalisation)},
         "latency_s": {
             "policy": _mean_std([s for t in trials for s in t["policy_s"]]),
             "geometry": _mean_std([s for t in trials for s in t["geometry_s"]]),

@@ -1,16 +1,19 @@
 """``endocausal robot-trial``: closed-loop trials of a policy (SPEC §4, Inference / robot trial, Trial success).
 
-Backend ``sim``: ``robot_trial.trials_per_procedure`` trials per organ (the paper: 36), each
-in its own randomised phantom (opening shape, polyps, ulcers, curvature, texture) from a
-random start pose, all drawn from ``robot_trial.seed``; the trials are deterministic. Each
-is judged on the five criteria of SPEC §4 (``pipeline.evaluation.trials``).
+Backend ``sim`` (SPEC §4, Trial protocol): the ``seen`` trials, ``robot_trial.trials_per_procedure``
+per organ (the paper: 36) on the phantoms the sample's recordings were collected in, and the
+``unseen`` ones, ``robot_trial.unseen_trials_per_procedure`` per organ on phantoms the sample
+never used; each from its phantom's entrance pose with its own motion seed, all drawn from
+``robot_trial.seed``, so the trials are deterministic (``pipeline.evaluation.trials``). Each is
+judged on the five criteria of SPEC §4.
 
 Outputs (OUT replaced in one rename)::
 
     OUT/<trial_id>.json   the trial: phantom, every decision with its ground truth, verdict, latency
     OUT/<trial_id>.mp4    the camera's view at 20 fps, with the decision overlaid
-    OUT/table.md          the Table I row (Semantic and Action from the open-loop metrics, if given)
-    METRICS               success per procedure (%), failures by cause, latency (DVC metrics)
+    OUT/table.md          the Table I row (seen; Semantic and Action from the open-loop metrics, if
+                          given), the generalisation row (unseen) and the failures by cause of each set
+    METRICS               per set: success per procedure (%), failures by cause; latency (DVC metrics)
 
 Backend ``hardware``: one run on the lab robot (camera, motor driver, or ``--dry-run``),
 logged the same way without a verdict: the operator judges success on the phantom.
@@ -31,22 +34,21 @@ from pipeline.config import Params
 from pipeline.core.executor import map_episodes
 from pipeline.core.video import VIDEO_FOURCC
 from pipeline.evaluation.table_i import trial_table
-from pipeline.evaluation.trials import judge_trial, report_dict, trial_metrics, trial_specs
-from pipeline.phantom.episode import RecordingSpec, phantom_simulator
+from pipeline.evaluation.trials import TrialError, TrialSpec, judge_trial, report_dict, trial_metrics, trial_specs
+from pipeline.phantom.episode import phantom_simulator
 from pipeline.pointmaps import load_estimator
 from pipeline.runtime.geometry_worker import GeometryWorker
 from pipeline.runtime.loop import DecisionRecord, EpisodeResult, LoopSettings, run_episode
 from pipeline.runtime.policy import Policy
 from pipeline.runtime.sim_backend import FrameTruth, SimActuator, SimCamera
 from schemas.atomic import atomic_path
-from schemas.errors import EndoCausalError
 from schemas.records import Intrinsics
 from schemas.vocab import PolicyName
 
 
 @dataclass(frozen=True)
 class PolicySpec:
-    """Which policy drives the trials: the rule-based expert, or StenoVLA-3D from a checkpoint."""
+    """Which policy drives the trials: the rule-based expert, a reference policy, or StenoVLA-3D from a checkpoint."""
 
     name: PolicyName
     checkpoint: Path | None = None
@@ -78,10 +80,6 @@ class TrialVideo:
         self.writer.release()
 
 
-class TrialError(EndoCausalError, ValueError):
-    """The trials cannot run as asked: a policy without what it needs, or a checkpoint the runtime cannot feed."""
-
-
 def load_policy(spec: PolicySpec, camera: SimCamera | None, params: Params, trial_id: str) -> Policy:
     """The policy of a trial; the expert needs the simulator's ground truth (``camera``)."""
     if spec.name is PolicyName.EXPERT:
@@ -90,6 +88,14 @@ def load_policy(spec: PolicySpec, camera: SimCamera | None, params: Params, tria
         from pipeline.runtime.expert import ExpertPolicy
 
         return ExpertPolicy(camera, params, trial_id)
+    if spec.name is PolicyName.FORWARD:
+        from pipeline.runtime.reference import ForwardPolicy
+
+        return ForwardPolicy(params)
+    if spec.name is PolicyName.RANDOM:
+        from pipeline.runtime.reference import RandomPolicy
+
+        return RandomPolicy(params, trial_id)
     if spec.checkpoint is None:
         raise TrialError("--policy stenovla needs --checkpoint DIR (a trained StenoVLA-3D checkpoint)")
     return _stenovla(spec.checkpoint, params)
@@ -150,18 +156,19 @@ def _run_log(result: EpisodeResult, truth: dict[int, FrameTruth] | None) -> dict
     }
 
 
-def _sim_trial(spec: RecordingSpec, policy: PolicySpec, params: Params, out_dir: Path) -> dict[str, Any]:
+def _sim_trial(trial: TrialSpec, policy: PolicySpec, params: Params, out_dir: Path) -> dict[str, Any]:
     """Run and judge one simulated trial; write its log and video; return its summary."""
-    sim = phantom_simulator(spec, params, np.random.default_rng(spec.seed), noise_seed=spec.seed)
+    spec = trial.phantom
+    sim = phantom_simulator(spec, params, trial.motion_seed)
     camera, actuator, start = SimCamera(sim), SimActuator(sim), sim.state
     c = sim.scene.camera
     worker = _worker(params, Intrinsics(fx=c.fx, fy=c.fy, cx=c.cx, cy=c.cy), params.runtime.geometry.sim_wait_decisions)
-    video = TrialVideo(out_dir / f"{spec.recording_id}.mp4", params.sample.fps, c.width, c.height)
+    video = TrialVideo(out_dir / f"{trial.trial_id}.mp4", params.sample.fps, c.width, c.height)
     try:
         result = run_episode(
             camera,
             actuator,
-            load_policy(policy, camera, params, spec.recording_id),
+            load_policy(policy, camera, params, trial.trial_id),
             worker,
             LoopSettings.from_params(params),
             on_frame=video.frame,
@@ -169,11 +176,13 @@ def _sim_trial(spec: RecordingSpec, policy: PolicySpec, params: Params, out_dir:
     finally:
         video.close()
     verdict = judge_trial(result, camera.truth, sim.anatomy, params.robot_trial.min_visible_px)
+    summary = {"trial_id": trial.trial_id, "set": trial.trial_set.value, "organ": spec.organ.value}
     log = {
-        "trial_id": spec.recording_id,
-        "organ": spec.organ.value,
+        **summary,
         "policy": policy.name.value,
+        "motion_seed": trial.motion_seed,
         "phantom": {
+            "recording_id": spec.recording_id,
             "seed": spec.seed,
             "opening_shape": spec.opening_shape.value,
             "polyps": spec.n_polyps,
@@ -184,11 +193,10 @@ def _sim_trial(spec: RecordingSpec, policy: PolicySpec, params: Params, out_dir:
         **verdict.as_dict(),
         **_run_log(result, {t.frame_index: t for t in camera.truth}),
     }
-    with atomic_path(out_dir / f"{spec.recording_id}.json") as tmp:
+    with atomic_path(out_dir / f"{trial.trial_id}.json") as tmp:
         tmp.write_text(json.dumps(log, indent=1) + "\n")
     return {
-        "trial_id": spec.recording_id,
-        "organ": spec.organ.value,
+        **summary,
         "success": verdict.success,
         "primary_cause": verdict.primary_cause.value if verdict.primary_cause else None,
         **_latency(result),
