@@ -362,8 +362,10 @@ stages:
       - pipeline/core/executor.py
       - pipeline/core/raw_layout.py
       - pipeline/core/split.py
+      - pipeline/core/steering_stats.py
       - pipeline/core/video.py
       - pipeline/rules/__init__.py
+      - pipeline/rules/action.py
       - pipeline/rules/motor_command.py
       - pipeline/rules/point_map_pack.py
       - pipeline/runtime/config.py
@@ -412,6 +414,18 @@ stages:
           x: episode_id
           y: steps
           template: bar_horizontal
+      - data/endocausal/plots/original_motion_action.csv:  # stride decisions of original episodes
+          x: share
+          y: motion_action
+          template: bar_horizontal
+      - data/endocausal/plots/original_steering_by_state.csv:
+          x: share
+          y: navigation_state
+          template: bar_horizontal
+      - data/endocausal/plots/original_target_offset.csv:  # Chebyshev here; dx and dy in the top-level plots
+          x: offset_px
+          y: chebyshev
+          template: linear
 
   export_lerobot:
     desc: The assembled dataset in the LeRobotDataset v3.0 layout (one frame per stride decision), for that ecosystem
@@ -477,7 +491,16 @@ stages:
       - pipeline/cli/stages.py
       - pipeline/config.py
       - pipeline/config_base.py
-      - pipeline/core
+      - pipeline/core/augment.py
+      - pipeline/core/dataset_layout.py
+      - pipeline/core/executor.py
+      - pipeline/core/hulls.py
+      - pipeline/core/labelling.py
+      - pipeline/core/pointmap_views.py
+      - pipeline/core/raw_checks.py
+      - pipeline/core/raw_layout.py
+      - pipeline/core/split.py
+      - pipeline/core/video.py
       - pipeline/pointmaps/__init__.py
       - pipeline/pointmaps/photometric.py
       - pipeline/rules/__init__.py
@@ -513,78 +536,89 @@ stages:
       - data/audit/summary.json:
           cache: false
 
-  robot_trial_expert:
-    desc: "Closed-loop trials of the rule-based expert in the phantom simulator: robot_trial.trials_per_procedure per organ (the paper's 36), judged by the five criteria of SPEC 4; logs, videos, Table I row"
-    cmd: endocausal robot-trial --policy expert --backend sim --params params.yaml --out reports/robot_trial/expert --metrics metrics/robot_trial_expert.json
-    deps:
-      - annotator/masks.py
-      - pipeline/cli/__init__.py
-      - pipeline/cli/app.py
-      - pipeline/cli/stages.py
-      - pipeline/config.py
-      - pipeline/config_base.py
-      - pipeline/core/augment.py
-      - pipeline/core/dataset_layout.py
-      - pipeline/core/executor.py
-      - pipeline/core/hulls.py
-      - pipeline/core/labelling.py
-      - pipeline/core/video.py
-      - pipeline/evaluation/table_i.py
-      - pipeline/evaluation/trials.py
-      - pipeline/phantom/anatomy.py
-      - pipeline/phantom/camera.py
-      - pipeline/phantom/episode.py
-      - pipeline/phantom/progress.py
-      - pipeline/phantom/render.py
-      - pipeline/phantom/simulator.py
-      - pipeline/phantom/teleop.py
-      - pipeline/pointmaps/__init__.py
-      - pipeline/pointmaps/photometric.py
-      - pipeline/rules
-      - pipeline/runtime
-      - pipeline/stages/robot_trial.py
-      - schemas/arrow.py
-      - schemas/atomic.py
-      - schemas/augment.py
-      - schemas/dataset.py
-      - schemas/errors.py
-      - schemas/pointmaps.py
-      - schemas/records.py
-      - schemas/split.py
-      - schemas/tables.py
-      - schemas/vocab.py
-      - training/checkpoint.py
-      - training/config.py
-      - training/dataset.py
-      - training/device.py
-      - training/errors.py
-      - training/frames.py
-      - training/fusion.py
-      - training/memory.py
-      - training/model.py
-      - training/pointmap_encoder.py
-      - training/policy.py
-      - training/prompting.py
-    params:
-      - sample.width
-      - sample.height
-      - sample.fps
-      - phantom
-      - motors
-      - teleop
-      - labels
-      - pointmaps
-      - assemble.instruction
-      - runtime.history
-      - runtime.max_decisions
-      - runtime.max_invalid_outputs
-      - runtime.geometry
-      - robot_trial
-    outs:
-      - reports/robot_trial/expert
-    metrics:
-      - metrics/robot_trial_expert.json:
-          cache: false
+  robot_trial:
+    foreach:  # robot_trial@expert, @forward, @random: the simulated trials of each policy that needs no checkpoint
+      expert:
+        desc: "Closed-loop trials of the rule-based expert (the simulator's ground truth: an upper bound) in the phantom simulator: robot_trial.trials_per_procedure per organ on the sample's phantoms (the paper's 36), robot_trial.unseen_trials_per_procedure on unseen ones, judged by the five criteria of SPEC 4; logs, videos, Table I row"
+      forward:
+        desc: "Closed-loop trials of the reference policy forward (forward at every decision, stop at runtime.max_decisions), as robot_trial@expert"
+      random:
+        desc: "Closed-loop trials of the reference policy random (a uniform motion action per decision, seeded by robot_trial.seed and the trial id), as robot_trial@expert"
+    do:
+      desc: ${item.desc}
+      cmd: endocausal robot-trial --policy ${key} --backend sim --params params.yaml --out reports/robot_trial/${key} --metrics metrics/robot_trial_${key}.json
+      deps:
+        - annotator/masks.py
+        - pipeline/cli/__init__.py
+        - pipeline/cli/app.py
+        - pipeline/cli/stages.py
+        - pipeline/config.py
+        - pipeline/config_base.py
+        - pipeline/core/augment.py
+        - pipeline/core/dataset_layout.py
+        - pipeline/core/executor.py
+        - pipeline/core/hulls.py
+        - pipeline/core/labelling.py
+        - pipeline/core/video.py
+        - pipeline/evaluation/table_i.py
+        - pipeline/evaluation/trials.py
+        - pipeline/phantom/anatomy.py
+        - pipeline/phantom/camera.py
+        - pipeline/phantom/episode.py
+        - pipeline/phantom/progress.py
+        - pipeline/phantom/recordings.py
+        - pipeline/phantom/render.py
+        - pipeline/phantom/simulator.py
+        - pipeline/phantom/teleop.py
+        - pipeline/pointmaps/__init__.py
+        - pipeline/pointmaps/photometric.py
+        - pipeline/rules
+        - pipeline/runtime
+        - pipeline/stages/robot_trial.py
+        - schemas/arrow.py
+        - schemas/atomic.py
+        - schemas/augment.py
+        - schemas/dataset.py
+        - schemas/errors.py
+        - schemas/pointmaps.py
+        - schemas/records.py
+        - schemas/split.py
+        - schemas/tables.py
+        - schemas/vocab.py
+        - training/checkpoint.py
+        - training/config.py
+        - training/dataset.py
+        - training/device.py
+        - training/errors.py
+        - training/frames.py
+        - training/fusion.py
+        - training/memory.py
+        - training/model.py
+        - training/pointmap_encoder.py
+        - training/policy.py
+        - training/prompting.py
+      params:
+        - seed
+        - sample.recordings
+        - sample.width
+        - sample.height
+        - sample.fps
+        - phantom
+        - motors
+        - teleop
+        - labels
+        - pointmaps
+        - assemble.instruction
+        - runtime.history
+        - runtime.max_decisions
+        - runtime.max_invalid_outputs
+        - runtime.geometry
+        - robot_trial
+      outs:
+        - reports/robot_trial/${key}
+      metrics:
+        - metrics/robot_trial_${key}.json:
+            cache: false
 
   build_backbone:
     desc: "The tiny offline Qwen3-VL default backbone (train.tiny, random weights from train.seed; BPE tokenizer learnt from the training texts); unused when train.backbone.checkpoint names a real checkpoint"
@@ -844,7 +878,7 @@ stages:
           cache: false
 
   robot_trial_stenovla:
-    desc: "Closed-loop trials of the trained StenoVLA-3D in the phantom simulator, as robot_trial_expert, with its open-loop scores in the Table I row"
+    desc: "Closed-loop trials of the trained StenoVLA-3D in the phantom simulator, as robot_trial@expert, with its open-loop scores in the Table I row"
     cmd: endocausal robot-trial --policy stenovla --checkpoint models/stage2 --backend sim --params params.yaml --open-loop metrics/evaluate_stenovla.json --out reports/robot_trial/stenovla --metrics metrics/robot_trial_stenovla.json
     deps:
       - models/stage2
@@ -868,6 +902,7 @@ stages:
       - pipeline/phantom/camera.py
       - pipeline/phantom/episode.py
       - pipeline/phantom/progress.py
+      - pipeline/phantom/recordings.py
       - pipeline/phantom/render.py
       - pipeline/phantom/simulator.py
       - pipeline/phantom/teleop.py
@@ -899,6 +934,8 @@ stages:
       - training/policy.py
       - training/prompting.py
     params:
+      - seed
+      - sample.recordings
       - sample.width
       - sample.height
       - sample.fps
@@ -922,11 +959,13 @@ stages:
           cache: false
 
   results:
-    desc: Table I of every policy (Semantic, Action, Esophag., Colon., Avg.) beside the paper's row, with per-decision latency
-    cmd: endocausal results metrics/robot_trial_stenovla.json metrics/robot_trial_expert.json --out reports/table_i.md
+    desc: Table I of every policy (Semantic, Action, Esophag., Colon., Avg.) beside the paper's row, with per-decision latency, and each policy's success on unseen phantoms (generalisation)
+    cmd: endocausal results metrics/robot_trial_stenovla.json metrics/robot_trial_expert.json metrics/robot_trial_forward.json metrics/robot_trial_random.json --out reports/table_i.md
     deps:
       - metrics/robot_trial_stenovla.json
       - metrics/robot_trial_expert.json
+      - metrics/robot_trial_forward.json
+      - metrics/robot_trial_random.json
       - pipeline/cli/__init__.py
       - pipeline/cli/app.py
       - pipeline/cli/stages.py
@@ -949,3 +988,8 @@ plots:
       template: bar_horizontal
       x: accuracy
       y: navigation_state
+  - original_target_offset_axes:  # stride decisions of original episodes: target centroid - image centre, 10 px bins
+      template: linear
+      x: offset_px
+      y:
+        data/endocausal/plots/original_target_offset.csv: [dx, dy]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import itertools
 import json
 import subprocess
@@ -13,10 +14,12 @@ import pytest
 
 from pipeline.config import DATASET_SECTIONS, Params, dataset_params, dataset_params_hash, load_params
 from pipeline.core.video import iter_video_frames
+from pipeline.stages.assemble import _stats
 from schemas.dataset import DATASET_TABLES, FrameLocation
 from schemas.pointmaps import PointMapIndex
 from schemas.split import SplitDecision
 from schemas.tables import read_records
+from schemas.vocab import MotionAction, NavigationState
 
 
 @pytest.fixture(scope="module")
@@ -41,8 +44,115 @@ def test_info_counts_match_the_tables(built):
     head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=built, capture_output=True, text=True).stdout.strip()
     assert info["code_version"].removesuffix("+dirty") == head
     assert list(info) == sorted(info) and (root / "README.md").read_text().startswith("# EndoCausal 0.1.0")
-    for name in ("motion_action", "navigation_state", "episode_length"):
+    plots = ("motion_action", "navigation_state", "episode_length", "original_motion_action")
+    for name in (*plots, "original_steering_by_state", "original_target_offset"):
         assert (root / f"plots/{name}.csv").read_text().count("\n") > 1
+
+
+def _decision(
+    variant: str,
+    frame: int,
+    action: str,
+    state: str,
+    target: tuple[float, float] | None = None,
+    transition: bool = False,
+) -> SplitDecision:
+    """A decision of a 100 x 80 image (centre (50, 40)); a target (cx, cy), or none (teleop)."""
+    cx, cy = target or (None, None)
+    return SplitDecision(
+        episode_id=f"r-{variant}",
+        recording_id="r",
+        variant=variant,
+        step=frame + 1,
+        frame_index=frame,
+        is_transition=transition,
+        image_width=100,
+        image_height=80,
+        target_source="teleop" if target is None else "lumen",
+        target_cx=cx,
+        target_cy=cy,
+        motion_action=action,
+        navigation_state=state,
+        safety_constraint="none",
+        reconstruction_action="no_change",
+        reconstruction_state_prev="OFF",
+        reconstruction_state="OFF",
+        geometry_available=False,
+        opening_shape="not observable",
+        reasoning="Observation: ...",
+        lesion_present_polyp=False,
+        lesion_present_ulcer=False,
+        lesion_present_stenosis=False,
+        write_polyp=False,
+        write_ulcer=False,
+        write_stenosis=False,
+        needs_review=False,
+        rule_version="1",
+        params_hash="abc",
+        source_annotation_ids=[],
+        split="train",
+    )
+
+
+def test_stride_decision_stats_count_actions_steering_and_offsets_by_hand():
+    decisions = [  # original stride decisions, offsets (dx, dy): (5, 3), (-30, -35), (45, 0), none, (0, 0)
+        _decision("original", 0, "forward", "explore_lumen", (55, 43)),
+        _decision("original", 4, "up_left", "explore_lumen", (20, 5)),
+        _decision("original", 8, "right", "align_stenosis", (95, 40)),
+        _decision("original", 12, "backward", "explore_lumen"),
+        _decision("original", 16, "stop", "completed", (50, 40)),
+        _decision("original", 17, "left", "explore_lumen", (0, 0), transition=True),  # no decision step: left out
+        _decision("aug-1", 0, "down", "align_stenosis", (50, 70)),
+        _decision("aug-1", 4, "forward", "align_stenosis", (52, 38)),
+    ]
+    stride = _stats(decisions, [], tau_a=20)["stride_decisions"]
+    assert stride["tau_a"] == 20 and len(stride["steering_actions"]) == 8
+    original, augmented = stride["original"], stride["augmented"]
+    assert original["decisions"] == 5 and augmented["decisions"] == 2
+    expected = {"forward": 1, "up_left": 1, "right": 1, "backward": 1, "stop": 1}
+    assert original["motion_action"] == {
+        a.value: {"count": expected.get(a, 0), "share": expected.get(a, 0) / 5} for a in MotionAction
+    }
+    assert original["steering_share"] == 0.4 and augmented["steering_share"] == 0.5
+    assert original["steering_by_state"]["explore_lumen"] == {"decisions": 3, "steering": 1, "share": 0.3333}
+    assert original["steering_by_state"]["align_stenosis"] == {"decisions": 1, "steering": 1, "share": 1.0}
+    assert original["steering_by_state"]["completed"] == {"decisions": 1, "steering": 0, "share": 0.0}
+    assert original["steering_by_state"]["traverse_stenosis"] == {"decisions": 0, "steering": 0, "share": None}
+    assert set(original["steering_by_state"]) == {n.value for n in NavigationState}
+    assert augmented["steering_by_state"]["align_stenosis"] == {"decisions": 2, "steering": 1, "share": 0.5}
+
+    offset = original["target_offset"]
+    assert offset["bin_px"] == 10 and offset["with_target"] == 4 and offset["no_target"] == 1
+    hist = {axis: {b["px"]: b["count"] for b in offset[axis]} for axis in ("dx", "dy", "chebyshev")}
+    assert hist["dx"] == {-30: 1, -20: 0, -10: 0, 0: 2, 10: 0, 20: 0, 30: 0, 40: 1}
+    assert hist["dy"] == {-40: 1, -30: 0, -20: 0, -10: 0, 0: 3}
+    assert hist["chebyshev"] == {0: 2, 10: 0, 20: 0, 30: 1, 40: 1}  # of 5, 35, 45, 0
+    assert offset["chebyshev_px"] == {"median": 20.0, "p90": 42.0, "p99": 44.7}
+    assert offset["beyond_tau_a"] == {"count": 2, "share": 0.5}
+    aug_offset = augmented["target_offset"]
+    assert [b["px"] for b in aug_offset["dy"]] == [-10, 0, 10, 20, 30] and aug_offset["no_target"] == 0
+
+
+def test_stats_plots_and_card_show_the_stride_decisions(built):
+    root = built / "data/endocausal"
+    stats = json.loads((root / "meta/stats.json").read_text())
+    decisions = read_records(root / "tables/decisions.parquet", SplitDecision)
+    stride = stats["stride_decisions"]
+    for name, variant in (("original", lambda v: v == "original"), ("augmented", lambda v: v != "original")):
+        rows = [d for d in decisions if variant(d.variant) and not d.is_transition]
+        group = stride[name]
+        assert group["decisions"] == len(rows) > 0
+        assert sum(c["count"] for c in group["motion_action"].values()) == len(rows)
+        assert sum(c["decisions"] for c in group["steering_by_state"].values()) == len(rows)
+        offset = group["target_offset"]
+        assert offset["with_target"] + offset["no_target"] == len(rows)
+        assert all(sum(b["count"] for b in offset[axis]) == offset["with_target"] for axis in ("dx", "dy", "chebyshev"))
+    assert list(stats) == ["episode_length", "motion_action", "navigation_state", "stride_decisions"]
+    with (root / "plots/original_motion_action.csv").open() as handle:
+        counts = {row["motion_action"]: int(row["count"]) for row in csv.DictReader(handle)}
+    assert counts == {a: c["count"] for a, c in stride["original"]["motion_action"].items()}
+    card = (root / "README.md").read_text()
+    assert "## Steering" in card and "| **steering** |" in card and "| beyond tau_a |" in card
 
 
 def test_every_decision_frame_is_stored_exactly(built):

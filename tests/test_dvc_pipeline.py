@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 import shutil
 from pathlib import Path
@@ -10,6 +11,10 @@ import pyarrow.parquet as pq
 import pytest
 import yaml
 
+from pipeline.rules.action import centre_offset, motion_action
+from schemas.records import Decision
+from schemas.tables import read_records
+from schemas.vocab import STEERING_ACTIONS, MotionAction
 from tests.project_copy import ROOT, copy_project, run, set_params
 
 DAG = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
@@ -25,6 +30,22 @@ def _ran(output: str) -> set[str]:
 
 def _tables_read(stage: dict) -> bool:
     return any(str(dep).startswith(("data/", "models/")) for dep in stage.get("do", stage).get("deps", []))
+
+
+def _assert_relabelled_by_the_rule(before: list[Decision], after: list[Decision], tau_a: float) -> None:
+    """Only the motion rule's labels change with tau_a: stop and backward overrides and the
+    teleoperated rows stay, every other row is the rule applied to its target's offset."""
+    assert [(d.episode_id, d.frame_index, d.is_transition) for d in before] == [
+        (d.episode_id, d.frame_index, d.is_transition) for d in after
+    ]
+    for old, new in zip(before, after):
+        if old.motion_action in (MotionAction.STOP, MotionAction.BACKWARD) or old.target_cx is None:
+            assert new.motion_action is old.motion_action
+        else:
+            offset = centre_offset(new.target_cx, new.target_cy, new.image_width, new.image_height)
+            assert new.motion_action is motion_action(*offset, tau_a), (new.episode_id, new.frame_index)
+    steering = {(d.episode_id, d.frame_index) for d in before if d.motion_action in STEERING_ACTIONS}
+    assert {(d.episode_id, d.frame_index) for d in after if d.motion_action in STEERING_ACTIONS} <= steering
 
 
 @pytest.fixture(scope="module")
@@ -44,6 +65,7 @@ def test_dvc_repro_builds_everything_and_reruns_only_what_changed(project):
         f"sim-{i:03d}-{organ}-original" for i, organ in ((0, "esophagus"), (1, "colon"))
     }
     assert pq.read_table(project / "data/labels/episodes.parquet").num_rows == 2
+    assert "stride_decisions" in json.loads((project / "data/endocausal/meta/stats.json").read_text())
     statuses = set(pq.read_table(project / "data/review/instances.parquet").column("review_status").to_pylist())
     assert statuses <= {"accepted", "edited", "added", "deleted"} and statuses
     dag = run(["dvc", "dag"], project)
@@ -77,9 +99,11 @@ def test_dvc_repro_builds_everything_and_reruns_only_what_changed(project):
     assert "review_import" in rerun and not rerun & (UP_TO_HULLS - {"review_import", "hulls"})
     assert "unknown label 'tumour'" in (project / "data/review/report.md").read_text()
 
+    before = read_records(project / "data/labels/decisions.parquet", Decision)
     experiment = run(["dvc", "exp", "run", "-S", "labels.tau_a=30"], project)
     rerun = _ran(experiment)
     assert "labels" in rerun and not rerun & UP_TO_HULLS, "a labelling parameter re-runs only labelling and after"
+    _assert_relabelled_by_the_rule(before, read_records(project / "data/labels/decisions.parquet", Decision), 30)
 
     set_params(project, sample={"width": 112})
     assert _ran(run(["dvc", "repro"], project)) == set(STAGES)

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from pipeline.config import LabelParams, params_hash
 from pipeline.rules import RULE_VERSION
-from pipeline.rules.action import labelled_action
+from pipeline.rules.action import centre_offset, image_centre, labelled_action
 from pipeline.rules.lesion_memory import LesionMemory
 from pipeline.rules.opening_shape import episode_opening_shape, step_opening_shape
 from pipeline.rules.reasoning import SeenInstance, reasoning_text
@@ -100,10 +100,10 @@ def frame_labels(
 ) -> FrameLabels:
     """Target, motion action (SPEC §3.7), safety constraint (§3.9), lesion areas (§3.10) and
     the instances the reasoning names (§3.12) of one frame's hulls, sorted by annotation id."""
-    centre = (width / 2, height / 2)
+    centre = image_centre(width, height)
     target = _largest(hulls, InstanceClass.STENOSIS) or _largest(hulls, InstanceClass.LUMEN)
     source = TargetSource(target.instance_class.value) if target else TargetSource.TELEOP
-    offset = (target.centroid_x - centre[0], target.centroid_y - centre[1]) if target else None
+    offset = centre_offset(target.centroid_x, target.centroid_y, width, height) if target else None
     action = labelled_action(offset, teleop, recovery is not None, terminated, params.tau_a)
     polyps = [h for h in hulls if h.instance_class is InstanceClass.POLYP]
     safety = safety_constraint(

@@ -6,6 +6,17 @@ from __future__ import annotations
 from schemas.vocab import MotionAction
 
 
+def image_centre(width: int, height: int) -> tuple[float, float]:
+    """The image centre the offsets are measured from: (W/2, H/2)."""
+    return width / 2, height / 2
+
+
+def centre_offset(x: float, y: float, width: int, height: int) -> tuple[float, float]:
+    """A point's offset (dx, dy) in pixels from the image centre, x right, y down."""
+    cx, cy = image_centre(width, height)
+    return x - cx, y - cy
+
+
 def motion_action(dx: float, dy: float, tau_a: float) -> MotionAction:
     """Action for a target offset (dx, dy) in pixels (x right, y down) from the image centre."""
     horizontal = "right" if dx > tau_a else ("left" if dx < -tau_a else "")

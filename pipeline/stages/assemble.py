@@ -12,7 +12,10 @@ Layout (replaced atomically as a whole):
   recording (original or augmented) uses, in frame order, decoded from the video in a stream.
 - ``pointmaps/<episode_id>.npy``: the point-map files, hardlinked when possible, else copied.
 - ``meta/info.json``, ``meta/params.json`` (the dataset sections of the parameters it was built
-  with), ``meta/stats.json``, ``plots/*.csv`` and ``README.md``.
+  with), ``meta/stats.json``, ``plots/*.csv`` and ``README.md``. The stats and the card show whether
+  the data asks a policy to steer: over the stride decisions of original episodes and of augmented
+  variants, the motion actions, the share of steering actions (per navigation state too) and the
+  target's offset from the image centre against tau_a.
 
 With the raw directory, this is all ``endocausal provenance`` and ``endocausal audit`` need.
 """
@@ -40,6 +43,7 @@ from pipeline.core.dataset_layout import DatasetLayout, dataset_counts, frame_lo
 from pipeline.core.executor import map_episodes
 from pipeline.core.raw_layout import VIDEO
 from pipeline.core.split import check_leakage
+from pipeline.core.steering_stats import bin_range, steering_stats
 from pipeline.core.video import iter_video_frames
 from pipeline.rules.point_map_pack import MAP_SHAPE, VIEWS
 from schemas.arrow import arrow_schema
@@ -51,7 +55,7 @@ from schemas.pointmaps import PointMapIndex
 from schemas.records import Decision, Episode, Record, RecordingMetadata
 from schemas.split import SplitAssignment, SplitDecision
 from schemas.tables import read_records, write_table, write_table_by_group
-from schemas.vocab import MotionAction, NavigationState, Split
+from schemas.vocab import ORIGINAL, STEERING_ACTIONS, MotionAction, NavigationState, Split
 
 
 class AssembleError(EndoCausalError, ValueError):
@@ -170,17 +174,25 @@ def _write_json(path: Path, value: Mapping[str, Any]) -> None:
     path.write_text(json.dumps(value, indent=2, sort_keys=True) + "\n")
 
 
-def _stats(decisions: Sequence[SplitDecision], episodes: Sequence[Episode]) -> dict[str, Any]:
+def _stats(decisions: Sequence[SplitDecision], episodes: Sequence[Episode], tau_a: float) -> dict[str, Any]:
     actions = Counter((d.split.value, d.motion_action.value) for d in decisions)
     states = Counter((d.split.value, d.navigation_state.value) for d in decisions)
     frames = [e.frame_count for e in episodes]
     steps = [e.n_steps for e in episodes]
+    stride = [d for d in decisions if not d.is_transition]
     return {
         "motion_action": {s.value: {a.value: actions[s.value, a.value] for a in MotionAction} for s in Split},
         "navigation_state": {s.value: {n.value: states[s.value, n.value] for n in NavigationState} for s in Split},
         "episode_length": {
             name: {"min": min(v, default=0), "max": max(v, default=0), "mean": round(float(np.mean(v)), 3) if v else 0}
             for name, v in (("frames", frames), ("steps", steps))
+        },
+        # the decision steps only: the off-stride reconstruction-transition samples are no policy decisions
+        "stride_decisions": {
+            "steering_actions": [a.value for a in STEERING_ACTIONS],
+            "tau_a": tau_a,
+            "original": steering_stats([d for d in stride if d.variant == ORIGINAL], tau_a),
+            "augmented": steering_stats([d for d in stride if d.variant != ORIGINAL], tau_a),
         },
     }
 
@@ -192,9 +204,71 @@ def _write_plots(plots: Path, stats: Mapping[str, Any], episodes: Sequence[Episo
         _write_csv(plots / f"{name}.csv", [f"split/{name}", "count"], rows)
     lengths = [[e.episode_id, e.variant, e.frame_count, e.n_steps] for e in episodes]
     _write_csv(plots / "episode_length.csv", ["episode_id", "variant", "frames", "steps"], lengths)
+    original = stats["stride_decisions"]["original"]
+    actions = [[a, c["count"], c["share"]] for a, c in original["motion_action"].items()]
+    _write_csv(plots / "original_motion_action.csv", ["motion_action", "count", "share"], actions)
+    by_state = [[n, c["decisions"], c["steering"], c["share"]] for n, c in original["steering_by_state"].items()]
+    _write_csv(
+        plots / "original_steering_by_state.csv", ["navigation_state", "decisions", "steering", "share"], by_state
+    )
+    offset = original["target_offset"]
+    counts = {axis: {b["px"]: b["count"] for b in offset[axis]} for axis in ("dx", "dy", "chebyshev")}
+    rows = [[edge, *(c.get(edge, 0) for c in counts.values())] for edge in bin_range(set().union(*counts.values()))]
+    _write_csv(plots / "original_target_offset.csv", ["offset_px", *counts], rows)
 
 
-def _card(info: Mapping[str, Any]) -> str:
+def _percent(share: float | None) -> str:
+    return "–" if share is None else f"{100 * share:.1f}%"
+
+
+def _table(first: str, columns: Sequence[Mapping[str, str]]) -> str:
+    """A markdown table: the row labels under ``first``, then the original and the augmented column."""
+    lines = [f"| {first} | original | augmented |", "|---|---|---|"]
+    lines += [f"| {label} | " + " | ".join(column[label] for column in columns) + " |" for label in columns[0]]
+    return "\n".join(lines)
+
+
+def _offset_cells(offset: Mapping[str, Any], tau_a: float) -> dict[str, str]:
+    """The card's Chebyshev-offset summary of one group of decisions, by row label."""
+    cells = {"decisions with / without a target": f"{offset['with_target']} / {offset['no_target']}"}
+    for name, px in offset["chebyshev_px"].items():
+        cells[name] = "–" if px is None else f"{px:.1f} px ({px / tau_a:.2f} tau_a)"
+    cells["beyond tau_a"] = _percent(offset["beyond_tau_a"]["share"])
+    return cells
+
+
+def _steering_card(stride: Mapping[str, Any]) -> str:
+    """The card's section on whether the stride decisions ask a policy to steer."""
+    groups = [stride["original"], stride["augmented"]]
+    actions = [
+        {a: f"{c['count']} ({_percent(c['share'])})" for a, c in g["motion_action"].items()}
+        | {"**steering**": _percent(g["steering_share"])}
+        for g in groups
+    ]
+    states = [
+        {n: f"{_percent(c['share'])} of {c['decisions']}" for n, c in g["steering_by_state"].items()} for g in groups
+    ]
+    offsets = [_offset_cells(g["target_offset"], stride["tau_a"]) for g in groups]
+    return f"""## Steering
+
+Over the stride decisions (the decision steps, not the reconstruction-transition samples):
+{groups[0]["decisions"]} of original episodes, {groups[1]["decisions"]} of augmented variants. Steering actions:
+the eight in-plane actions ({", ".join(stride["steering_actions"])}).
+
+{_table("motion action", actions)}
+
+Share of the decisions with a steering action, per navigation state:
+
+{_table("navigation state", states)}
+
+Target offset: the target centroid minus the image centre, its Chebyshev norm max(|dx|, |dy|), over the
+decisions with a target (tau_a = {stride["tau_a"]:g} px; the histograms are in `meta/stats.json` and `plots/`):
+
+{_table("Chebyshev offset", offsets)}
+"""
+
+
+def _card(info: Mapping[str, Any], stats: Mapping[str, Any]) -> str:
     counts = info["counts"]
     rows = "\n".join(f"| {s} | {len(info['splits'][s])} | {counts['decisions'][s]} |" for s in (x.value for x in Split))
     fields = "\n".join(f"- `{name}`: {kind}" for name, kind in info["features"]["decisions"].items())
@@ -221,6 +295,7 @@ Images: uint8 {info["features"]["image"]["shapes"]} in `frames/<recording_id>.np
 `tables/frames_index.parquet`. Point maps: float16 (n, {", ".join(map(str, MAP_SHAPE))}) in
 `pointmaps/<episode_id>.npy`, located by `tables/pointmap_index.parquet`.
 
+{_steering_card(stats["stride_decisions"])}
 ## Provenance
 
 Code version `{info["code_version"]}`, parameters hash `{info["params_hash"]}` (the dataset's
@@ -306,10 +381,10 @@ def assemble(inputs: Inputs, out_dir: Path, params: Params, project: Path = Path
             "code_version": code_version(project),
         }
         info = json.loads(json.dumps(info))
-        stats = _stats(decisions, episodes)
+        stats = _stats(decisions, episodes, params.labels.tau_a)
         _write_json(out.info, info)
         _write_json(out.params, dataset_params(params))
         _write_json(out.stats, stats)
         _write_plots(out.plots_dir, stats, sorted(episodes, key=lambda e: e.episode_id))
-        out.card.write_text(_card(info))
+        out.card.write_text(_card(info, stats))
     return info
