@@ -18,7 +18,16 @@ stages:
       - pipeline/core/executor.py
       - pipeline/core/raw_layout.py
       - pipeline/core/video.py
-      - pipeline/phantom
+      - pipeline/phantom/anatomy.py
+      - pipeline/phantom/annotate.py
+      - pipeline/phantom/camera.py
+      - pipeline/phantom/episode.py
+      - pipeline/phantom/progress.py
+      - pipeline/phantom/raster.py
+      - pipeline/phantom/recordings.py
+      - pipeline/phantom/render.py
+      - pipeline/phantom/simulator.py
+      - pipeline/phantom/teleop.py
       - pipeline/rules/__init__.py
       - pipeline/rules/action.py
       - pipeline/rules/motor_command.py
@@ -566,6 +575,7 @@ stages:
         - pipeline/phantom/camera.py
         - pipeline/phantom/episode.py
         - pipeline/phantom/progress.py
+        - pipeline/phantom/raster.py
         - pipeline/phantom/recordings.py
         - pipeline/phantom/render.py
         - pipeline/phantom/simulator.py
@@ -902,6 +912,7 @@ stages:
       - pipeline/phantom/camera.py
       - pipeline/phantom/episode.py
       - pipeline/phantom/progress.py
+      - pipeline/phantom/raster.py
       - pipeline/phantom/recordings.py
       - pipeline/phantom/render.py
       - pipeline/phantom/simulator.py

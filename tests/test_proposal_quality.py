@@ -31,11 +31,12 @@ needs_realdata = pytest.mark.skipif(
     not (REALDATA / "MANIFEST.csv").is_file(), reason=f"real frames not found at {REALDATA} (../shared/realdata)"
 )
 
-# Classical backend on the 2-recording 160x128 sample below; measured: lumen 0.407,
-# stenosis 0.387, polyp 0.280, ulcer 0.165, since the phantom asks for steering (off-centre
-# lumen in flexures, folds hiding part of it; before: lumen 0.591, stenosis 0.471, polyp 0.396).
-# Floors sit about 0.04 under.
-FLOORS = {InstanceClass.LUMEN: 0.37, InstanceClass.STENOSIS: 0.35, InstanceClass.POLYP: 0.24, InstanceClass.ULCER: 0.12}
+# Classical backend on the 2-recording 160x128 sample below; measured with the mesh
+# rasteriser: lumen 0.491, stenosis 0.336, polyp 0.239, ulcer 0.214 (with the ray marcher:
+# 0.407, 0.387, 0.280, 0.165; before the phantom asked for steering: 0.591, 0.471, 0.396).
+# The same geometry draws differently at silhouettes and in exposure, and the classical
+# cues follow the pixels. Floors sit about 0.02-0.04 under.
+FLOORS = {InstanceClass.LUMEN: 0.45, InstanceClass.STENOSIS: 0.31, InstanceClass.POLYP: 0.21, InstanceClass.ULCER: 0.17}
 
 POLYP, ULCER = InstanceClass.POLYP, InstanceClass.ULCER
 

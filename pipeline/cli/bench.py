@@ -24,7 +24,10 @@ def render(
 
     p = load_params(params)
     for organ, fps in bench_render(p, frames).items():
-        typer.echo(f"render {organ}: {fps:.1f} frames/s at {p.sample.width}x{p.sample.height} (1 core)")
+        typer.echo(
+            f"render {organ}: {fps['raster']:.1f} frames/s at {p.sample.width}x{p.sample.height} (1 core); "
+            f"the ray marcher before: {fps['ray_march']:.1f} frames/s (x{fps['raster'] / fps['ray_march']:.1f})"
+        )
 
 
 @bench_app.command("labels")
