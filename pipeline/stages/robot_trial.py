@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import functools
 import json
+import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -105,9 +106,15 @@ _LOADED: dict[Path, Policy] = {}
 
 
 def _stenovla(checkpoint: Path, params: Params) -> Policy:
-    """StenoVLA-3D, loaded once per process (the loop resets its memory per episode)."""
+    """StenoVLA-3D, loaded once per process (the loop resets its memory per episode). Each
+    trial process gets its share of the cores for torch, so parallel trials do not
+    oversubscribe them."""
     if checkpoint not in _LOADED:
+        import torch
+
         from training.policy import StenoVLAPolicy
+
+        torch.set_num_threads(max(1, (os.cpu_count() or 1) // params.executor.workers))
 
         policy = StenoVLAPolicy.from_checkpoint(checkpoint, params.train)
         if policy.history > params.runtime.history:
