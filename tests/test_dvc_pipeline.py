@@ -50,7 +50,15 @@ def _assert_relabelled_by_the_rule(before: list[Decision], after: list[Decision]
 
 @pytest.fixture(scope="module")
 def project(tmp_path_factory) -> Path:
-    return copy_project(tmp_path_factory.mktemp("project"))
+    """The project copy, with shorter trials (an expert trial needs about 75 decisions) and
+    greedy decoding with the KV cache (the same text, in a fraction of the time): each full
+    repro here trains, evaluates and runs four policies' trials, and CI runs two of them."""
+    project = copy_project(tmp_path_factory.mktemp("project"))
+    train = yaml.safe_load((project / "params.yaml").read_text())["train"]
+    train["decode"]["use_cache"] = True
+    set_params(project, runtime={"max_decisions": 100}, train=train)
+    run(["git", "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qam", "CI sizes"], project)
+    return project
 
 
 @pytest.mark.slow
@@ -86,21 +94,22 @@ def test_dvc_repro_builds_everything_and_reruns_only_what_changed(project):
 
     # The lab's way: the annotators' exports live in their own folder; a new export re-runs
     # the review import and no other dataset stage (the assembly records the review params,
-    # so it and what reads the dataset re-run too).
+    # so it and what reads the dataset re-run too). The checks below stop at the assembly:
+    # what comes after it re-runs from it as the first repro showed, and CI's time is kept.
     reviewed = project / "data/reviewed/cvat"
     shutil.copytree(project / "data/annotations/cvat", reviewed)
     set_params(project, review={"dir": "data/reviewed/cvat"})
-    rerun = _ran(run(["dvc", "repro"], project))
+    rerun = _ran(run(["dvc", "repro", "assemble"], project))
     assert "review_import" in rerun and not rerun & (BEFORE_ASSEMBLE - {"review_import"})
     xml = sorted(reviewed.glob("*.xml"))[0]
     xml.write_text(xml.read_text().replace('label="lumen"', 'label="tumour"', 1))
     set_params(project, review={"lenient": True})
-    rerun = _ran(run(["dvc", "repro"], project))
+    rerun = _ran(run(["dvc", "repro", "assemble"], project))
     assert "review_import" in rerun and not rerun & (UP_TO_HULLS - {"review_import", "hulls"})
     assert "unknown label 'tumour'" in (project / "data/review/report.md").read_text()
 
     before = read_records(project / "data/labels/decisions.parquet", Decision)
-    experiment = run(["dvc", "exp", "run", "-S", "labels.tau_a=30"], project)
+    experiment = run(["dvc", "exp", "run", "-S", "labels.tau_a=30", "assemble"], project)
     rerun = _ran(experiment)
     assert "labels" in rerun and not rerun & UP_TO_HULLS, "a labelling parameter re-runs only labelling and after"
     _assert_relabelled_by_the_rule(before, read_records(project / "data/labels/decisions.parquet", Decision), 30)
