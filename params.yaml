@@ -82,7 +82,7 @@ teleop:                   # the scripted operator (pipeline/phantom/teleop.py); 
   overshoot_probability: 0.35      # a correction is held too long ...
   overshoot_decisions: [1, 3]      # ... by 1 to 3 decisions
   hand_noise_probability: 0.08     # per decision: a spurious steering command in a random direction
-  lapse_probability: 0.03          # per decision: attention lapses, pushing forward while the target drifts
+  lapse_probability: 0.05          # per decision: attention lapses, pushing forward while the target drifts
   lapse_decisions: [3, 8]          # how long a lapse lasts
   single_axis_probability: 0.8     # per episode: the operator turns one wheel at a time, the larger offset first
   confirm_distance_mm: 70.0

@@ -136,7 +136,7 @@ class TeleopParams(Section):
     overshoot_probability: float = Field(0.35, ge=0, le=1, description="a correction held too long")
     overshoot_decisions: IntRange = Field((1, 3), description="how many decisions too long")
     hand_noise_probability: float = Field(0.08, ge=0, le=1, description="per decision: a spurious steering command")
-    lapse_probability: float = Field(0.03, ge=0, le=1, description="per decision: attention lapses (forward only)")
+    lapse_probability: float = Field(0.05, ge=0, le=1, description="per decision: attention lapses (forward only)")
     lapse_decisions: IntRange = Field((3, 8), description="how long a lapse lasts")
     single_axis_probability: float = Field(
         0.8, ge=0, le=1, description="per episode: the operator turns one wheel at a time (the larger offset first)"
