@@ -50,13 +50,15 @@ def _assert_relabelled_by_the_rule(before: list[Decision], after: list[Decision]
 
 @pytest.fixture(scope="module")
 def project(tmp_path_factory) -> Path:
-    """The project copy, with shorter trials (an expert trial needs about 75 decisions) and
-    greedy decoding with the KV cache (the same text, in a fraction of the time): each full
-    repro here trains, evaluates and runs four policies' trials, and CI runs two of them."""
+    """The project copy at CI sizes: each full repro here trains, evaluates and runs four
+    policies' trials, and the test runs two. One augmented variant per recording, shorter
+    trials (an expert trial needs about 75 decisions), and greedy decoding with the KV cache
+    (the same text) of at most 48 tokens (the smoke-trained model's text is not parsed
+    anyway)."""
     project = copy_project(tmp_path_factory.mktemp("project"))
     train = yaml.safe_load((project / "params.yaml").read_text())["train"]
-    train["decode"]["use_cache"] = True
-    set_params(project, runtime={"max_decisions": 100}, train=train)
+    train["decode"].update(use_cache=True, max_new_tokens=48)
+    set_params(project, augment={"variants": 1}, runtime={"max_decisions": 100}, train=train)
     run(["git", "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qam", "CI sizes"], project)
     return project
 
