@@ -16,6 +16,7 @@ from schemas.records import Decision
 from schemas.tables import read_records
 from schemas.vocab import STEERING_ACTIONS, MotionAction
 from tests.project_copy import ROOT, copy_project, run, set_params
+from training.checkpoint import read_spec
 
 DAG = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
 STAGES = tuple(DAG)
@@ -28,8 +29,38 @@ def _ran(output: str) -> set[str]:
     return {name.split("@", 1)[0] for name in re.findall(r"Running stage '([^']+)'", output)}
 
 
+def _deps(stage: dict) -> list[str]:
+    return [str(dep) for dep in stage.get("do", stage).get("deps", [])]
+
+
 def _tables_read(stage: dict) -> bool:
-    return any(str(dep).startswith(("data/", "models/")) for dep in stage.get("do", stage).get("deps", []))
+    return any(dep.startswith(("data/", "models/")) for dep in _deps(stage))
+
+
+def _reads_dataset(stage: dict) -> bool:
+    return any(dep.startswith("data/endocausal") for dep in _deps(stage))
+
+
+def _changed(status: str) -> set[str]:
+    """The stages `dvc status` lists as changed, a foreach group by its name."""
+    return {name.split("@", 1)[0] for name in re.findall(r"^(\S+):$", status, flags=re.M)}
+
+
+def _assert_trained(project: Path) -> None:
+    """What the training stages leave: both stages' losses and plots, the LoRA adapters, the
+    controller state in stage 2 only, f_psi's reconstruction loss; and the policy benchmark
+    runs on the trained checkpoint."""
+    for stage in ("stage1", "stage2"):
+        summary = json.loads((project / f"metrics/train_{stage}/metrics.json").read_text())
+        assert {"lm", "lesion", "write", "report", "total"} <= set(summary["loss"]) | set(summary["epoch_mean"])
+        assert (project / f"metrics/train_{stage}/plots/metrics/loss/lm.tsv").read_text().startswith("step\tlm")
+        assert (project / f"models/{stage}/lora/adapter_model.safetensors").is_file()
+    assert not read_spec(project / "models/stage1").controller_state
+    assert read_spec(project / "models/stage2").controller_state
+    pretrain = json.loads((project / "metrics/pretrain_pointmap/metrics.json").read_text())
+    assert "reconstruction_l1" in pretrain["pretrain"]
+    bench = run(["endocausal", "bench", "policy", "--params", "params.yaml", "--checkpoint", "models/stage2"], project)
+    assert "KV cache off" in bench and "KV cache on" in bench and "1 decisions)" in bench
 
 
 def _assert_relabelled_by_the_rule(before: list[Decision], after: list[Decision], tau_a: float) -> None:
@@ -50,15 +81,17 @@ def _assert_relabelled_by_the_rule(before: list[Decision], after: list[Decision]
 
 @pytest.fixture(scope="module")
 def project(tmp_path_factory) -> Path:
-    """The project copy at CI sizes: each full repro here trains, evaluates and runs four
-    policies' trials, and the test runs two. One augmented variant per recording, shorter
-    trials (an expert trial needs about 75 decisions), and greedy decoding with the KV cache
-    (the same text) of at most 48 tokens (the smoke-trained model's text is not parsed
-    anyway)."""
+    """The project copy at CI sizes: the full repro trains, evaluates and runs four policies'
+    trials. One augmented variant per recording, one seen and one unseen trial per organ,
+    shorter trials (an expert trial needs about 75 decisions), greedy decoding with the KV
+    cache (the same text) of at most 48 tokens (the smoke-trained model's text is not parsed
+    anyway), and one timed decision in the policy benchmark."""
     project = copy_project(tmp_path_factory.mktemp("project"))
     train = yaml.safe_load((project / "params.yaml").read_text())["train"]
     train["decode"].update(use_cache=True, max_new_tokens=48)
-    set_params(project, augment={"variants": 1}, runtime={"max_decisions": 100}, train=train)
+    train["latency"]["decisions"] = 1
+    trials = {"trials_per_procedure": 1, "unseen_trials_per_procedure": 1}
+    set_params(project, augment={"variants": 1}, runtime={"max_decisions": 100}, robot_trial=trials, train=train)
     run(["git", "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qam", "CI sizes"], project)
     return project
 
@@ -80,6 +113,7 @@ def test_dvc_repro_builds_everything_and_reruns_only_what_changed(project):
     assert statuses <= {"accepted", "edited", "added", "deleted"} and statuses
     dag = run(["dvc", "dag"], project)
     assert all(stage in dag for stage in STAGES)
+    _assert_trained(project)
 
     again = run(["dvc", "repro"], project)
     assert "didn't change, skipping" in again and not _ran(again)
@@ -88,9 +122,7 @@ def test_dvc_repro_builds_everything_and_reruns_only_what_changed(project):
     records = project / "schemas/records.py"
     original = records.read_text()
     records.write_text(original + "\nLOOKED_AT = True\n")
-    status = run(["dvc", "status"], project)
-    changed = {name.split("@", 1)[0] for name in re.findall(r"^(\S+):$", status, flags=re.M)}
-    assert {name for name, stage in DAG.items() if _tables_read(stage)} <= changed
+    assert {name for name, stage in DAG.items() if _tables_read(stage)} <= _changed(run(["dvc", "status"], project))
     records.write_text(original)
     assert "up to date" in run(["dvc", "status"], project)
 
@@ -116,7 +148,11 @@ def test_dvc_repro_builds_everything_and_reruns_only_what_changed(project):
     assert "labels" in rerun and not rerun & UP_TO_HULLS, "a labelling parameter re-runs only labelling and after"
     _assert_relabelled_by_the_rule(before, read_records(project / "data/labels/decisions.parquet", Decision), 30)
 
+    # A sampling parameter rebuilds every dataset stage; then the review export and every stage
+    # that reads the dataset are out of date (the first repro showed the rest follows).
     set_params(project, sample={"width": 112})
-    assert _ran(run(["dvc", "repro"], project)) == set(STAGES)
+    assert _ran(run(["dvc", "repro", "assemble"], project)) == BEFORE_ASSEMBLE - {"export_review"} | {"assemble"}
     widths = pq.read_table(project / "data/ingest/recordings.parquet").column("width").to_pylist()
     assert widths == [112, 112]
+    stale = {"export_review"} | {name for name, stage in DAG.items() if _reads_dataset(stage)}
+    assert stale <= _changed(run(["dvc", "status"], project))
