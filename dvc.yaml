@@ -30,6 +30,7 @@ stages:
       - pipeline/phantom/teleop.py
       - pipeline/rules/__init__.py
       - pipeline/rules/action.py
+      - pipeline/rules/geometry.py
       - pipeline/rules/motor_command.py
       - pipeline/runtime/config.py
       - pipeline/stages/sample.py
@@ -63,6 +64,7 @@ stages:
       - pipeline/core/raw_checks.py
       - pipeline/core/raw_layout.py
       - pipeline/rules/__init__.py
+      - pipeline/rules/geometry.py
       - pipeline/rules/motor_command.py
       - pipeline/runtime/config.py
       - pipeline/stages/ingest.py
@@ -95,6 +97,7 @@ stages:
       - pipeline/core/video.py
       - pipeline/proposers
       - pipeline/rules/__init__.py
+      - pipeline/rules/geometry.py
       - pipeline/rules/motor_command.py
       - pipeline/runtime/config.py
       - pipeline/stages/propose.py
@@ -131,6 +134,7 @@ stages:
       - pipeline/core/raw_layout.py
       - pipeline/core/video.py
       - pipeline/rules/__init__.py
+      - pipeline/rules/geometry.py
       - pipeline/rules/motor_command.py
       - pipeline/runtime/config.py
       - pipeline/stages/export_review.py
@@ -165,6 +169,8 @@ stages:
       - pipeline/cli/stages.py
       - pipeline/config.py
       - pipeline/config_base.py
+      - pipeline/rules/__init__.py
+      - pipeline/rules/geometry.py
       - pipeline/runtime/config.py
       - pipeline/stages/review_import.py
       - schemas/arrow.py
@@ -191,6 +197,8 @@ stages:
       - pipeline/config_base.py
       - pipeline/core/executor.py
       - pipeline/core/hulls.py
+      - pipeline/rules/__init__.py
+      - pipeline/rules/geometry.py
       - pipeline/runtime/config.py
       - pipeline/stages/hulls.py
       - schemas/arrow.py
@@ -219,10 +227,12 @@ stages:
       - pipeline/core/labelling.py
       - pipeline/rules/__init__.py
       - pipeline/rules/action.py
+      - pipeline/rules/geometry.py
       - pipeline/rules/lesion_memory.py
       - pipeline/rules/opening_shape.py
       - pipeline/rules/reasoning.py
       - pipeline/rules/reconstruction.py
+      - pipeline/rules/report.py
       - pipeline/rules/safety.py
       - pipeline/rules/timeline.py
       - pipeline/runtime/config.py
@@ -252,6 +262,8 @@ stages:
       - pipeline/config.py
       - pipeline/config_base.py
       - pipeline/core/split.py
+      - pipeline/rules/__init__.py
+      - pipeline/rules/geometry.py
       - pipeline/runtime/config.py
       - pipeline/stages/split.py
       - schemas/arrow.py
@@ -289,11 +301,13 @@ stages:
       - pipeline/core/video.py
       - pipeline/rules/__init__.py
       - pipeline/rules/action.py
+      - pipeline/rules/geometry.py
       - pipeline/rules/lesion_memory.py
       - pipeline/rules/motor_command.py
       - pipeline/rules/opening_shape.py
       - pipeline/rules/reasoning.py
       - pipeline/rules/reconstruction.py
+      - pipeline/rules/report.py
       - pipeline/rules/safety.py
       - pipeline/rules/timeline.py
       - pipeline/runtime/config.py
@@ -334,6 +348,7 @@ stages:
       - pipeline/pointmaps/__init__.py
       - pipeline/pointmaps/photometric.py
       - pipeline/rules/__init__.py
+      - pipeline/rules/geometry.py
       - pipeline/rules/motor_command.py
       - pipeline/runtime/config.py
       - pipeline/stages/pointmaps.py
@@ -375,6 +390,7 @@ stages:
       - pipeline/core/video.py
       - pipeline/rules/__init__.py
       - pipeline/rules/action.py
+      - pipeline/rules/geometry.py
       - pipeline/rules/motor_command.py
       - pipeline/rules/point_map_pack.py
       - pipeline/runtime/config.py
@@ -454,12 +470,14 @@ stages:
       - pipeline/core/video.py
       - pipeline/rules/__init__.py
       - pipeline/rules/action.py
+      - pipeline/rules/geometry.py
       - pipeline/rules/lesion_memory.py
       - pipeline/rules/motor_command.py
       - pipeline/rules/opening_shape.py
       - pipeline/rules/output_format.py
       - pipeline/rules/reasoning.py
       - pipeline/rules/reconstruction.py
+      - pipeline/rules/report.py
       - pipeline/rules/safety.py
       - pipeline/rules/timeline.py
       - pipeline/runtime/config.py
@@ -514,12 +532,14 @@ stages:
       - pipeline/pointmaps/photometric.py
       - pipeline/rules/__init__.py
       - pipeline/rules/action.py
+      - pipeline/rules/geometry.py
       - pipeline/rules/lesion_memory.py
       - pipeline/rules/motor_command.py
       - pipeline/rules/opening_shape.py
       - pipeline/rules/point_map_pack.py
       - pipeline/rules/reasoning.py
       - pipeline/rules/reconstruction.py
+      - pipeline/rules/report.py
       - pipeline/rules/safety.py
       - pipeline/rules/timeline.py
       - pipeline/runtime/config.py
@@ -622,7 +642,6 @@ stages:
         - runtime.history
         - runtime.max_decisions
         - runtime.max_invalid_outputs
-        - runtime.geometry
         - robot_trial
       outs:
         - reports/robot_trial/${key}
@@ -645,17 +664,7 @@ stages:
       - pipeline/core/dataset_layout.py
       - pipeline/core/labelling.py
       - pipeline/core/video.py
-      - pipeline/rules/__init__.py
-      - pipeline/rules/action.py
-      - pipeline/rules/lesion_memory.py
-      - pipeline/rules/motor_command.py
-      - pipeline/rules/opening_shape.py
-      - pipeline/rules/output_format.py
-      - pipeline/rules/point_map_pack.py
-      - pipeline/rules/reasoning.py
-      - pipeline/rules/reconstruction.py
-      - pipeline/rules/safety.py
-      - pipeline/rules/timeline.py
+      - pipeline/rules
       - pipeline/runtime/config.py
       - pipeline/stages/build_backbone.py
       - schemas/arrow.py
@@ -670,6 +679,7 @@ stages:
       - schemas/vocab.py
       - training/config.py
       - training/dataset.py
+      - training/errors.py
       - training/frames.py
       - training/prompting.py
       - training/tiny_backbone.py
@@ -698,12 +708,14 @@ stages:
       - pipeline/core/video.py
       - pipeline/rules/__init__.py
       - pipeline/rules/action.py
+      - pipeline/rules/geometry.py
       - pipeline/rules/lesion_memory.py
       - pipeline/rules/motor_command.py
       - pipeline/rules/opening_shape.py
       - pipeline/rules/point_map_pack.py
       - pipeline/rules/reasoning.py
       - pipeline/rules/reconstruction.py
+      - pipeline/rules/report.py
       - pipeline/rules/safety.py
       - pipeline/rules/timeline.py
       - pipeline/runtime/config.py
@@ -770,17 +782,7 @@ stages:
         - pipeline/core/dataset_layout.py
         - pipeline/core/labelling.py
         - pipeline/core/video.py
-        - pipeline/rules/__init__.py
-        - pipeline/rules/action.py
-        - pipeline/rules/lesion_memory.py
-        - pipeline/rules/motor_command.py
-        - pipeline/rules/opening_shape.py
-        - pipeline/rules/output_format.py
-        - pipeline/rules/point_map_pack.py
-        - pipeline/rules/reasoning.py
-        - pipeline/rules/reconstruction.py
-        - pipeline/rules/safety.py
-        - pipeline/rules/timeline.py
+        - pipeline/rules
         - pipeline/runtime/config.py
         - pipeline/stages/train.py
         - schemas/arrow.py
@@ -959,7 +961,6 @@ stages:
       - runtime.history
       - runtime.max_decisions
       - runtime.max_invalid_outputs
-      - runtime.geometry
       - robot_trial
       - train.device
       - train.decode

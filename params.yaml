@@ -158,6 +158,13 @@ labels:
   write_margin: 0.25      # memory write when the visible area beats the best so far by 25 %
   polyp_margin_px: 24     # a polyp hull this near the centre-to-target path: avoid_polyp_contact
   centre_fraction: 0.15   # spatial words: the centre band spans +-15 % of width / height
+  offset_quantum_px: 20   # the reasoning's target offset, rounded to a multiple of 20 px (1: exact pixels; SPEC §3.12)
+  min_visible_px: 100     # a polyp, ulcer or stenosis is present (episode report, trial judge, expert) where its hull covers 100 px at a decision (SPEC §3.13)
+  geometry:               # when a decision has point maps (SPEC §3.11, §4): labels, loader, open-loop evaluation and the runtime
+    view_stride: 2        # views: every 2nd frame of the reconstruction-active interval (the paper's stride)
+    views: 16             # a request takes the interval's latest 16 views
+    min_decisions_between: 5   # a new request only when none is pending and >= 5 decisions after the previous one
+    wait_decisions: 1     # a request made at decision k is complete at k + 1, recorded and simulated (DA3 3.6 s < VLA 25 s)
 
 split:                    # by original recording, stratified by organ (SPEC §3.14)
   seed: 20261212          # shuffles each organ's recordings; the same seed gives the same split
@@ -180,7 +187,6 @@ augment:                  # training split only (SPEC §3.15); each variant's dr
 
 pointmaps:                # per-view [X, Y, Z, M] at 112 x 112 (SPEC §3.16), reconstruction-active frames
   backend: photometric    # photometric (embedded: inverse-square falloff of the tip's light) | da3
-  frame_stride: 2         # every 2nd frame while reconstruction is ON (the paper's view stride)
   photometric:            # pipeline/pointmaps/photometric.py; levels are fractions of 8-bit full scale
     gamma: 2.2            # linear = encoded ** 2.2
     vignetting: 0.45      # corner brightness 1 - 0.45 (the phantom camera's, phantom.vignetting); 0: none
@@ -315,10 +321,6 @@ runtime:                  # the closed loop (pipeline/runtime): a decision every
   history: 4              # previous decision frames in each observation
   max_decisions: 150      # an episode the policy has not ended (stop in the normal lumen) stops here
   max_invalid_outputs: 3  # malformed outputs in a row end the episode (each one holds the motors)
-  geometry:               # asynchronous worker; views every pointmaps.frame_stride-th frame while reconstruction is ON
-    views: 16             # up to 16 views per request: the active interval's latest
-    min_decisions_between: 5   # a new request only when idle and >= 5 decisions after the previous one
-    sim_wait_decisions: 1 # simulation: a request made at decision k is complete at k + 1 (DA3 3.6 s < VLA 25 s)
   hardware:               # the lab robot: see README "Closed loop and robot trials"
     port: /dev/ttyUSB0    # the four-motor driver's serial port (any pyserial URL)
     baudrate: 115200
@@ -337,4 +339,3 @@ robot_trial:              # endocausal robot-trial --backend sim: closed-loop tr
   seed: 20261212          # draws each trial's motion seed (drift, noise), the unseen phantoms and the random policy's moves
   trials_per_procedure: 2 # seen trials per organ, on the sample's phantoms from their entrance pose (Table I); the paper's protocol is 36
   unseen_trials_per_procedure: 2  # per organ, on phantoms the sample never used (generalisation, reported apart)
-  min_visible_px: 100     # a polyp or ulcer seen this large at a decision is available (must be detected, reported)

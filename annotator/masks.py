@@ -52,7 +52,11 @@ def mask_iou(a: np.ndarray, b: np.ndarray) -> float:
 
 
 def mask_polygon(mask: np.ndarray) -> np.ndarray | None:
-    """Outline (k, 2) of the largest connected region of a mask, or None if too small."""
+    """Outline (k, 2) of the largest connected region of a mask, or None if too small.
+
+    In continuous image coordinates, as CVAT, COCO and the image centre (W/2, H/2) use them:
+    pixel (column i, row j) covers [i, i+1] x [j, j+1], so the outline runs through the boundary
+    pixels' centres (i + 0.5, j + 0.5)."""
     contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
     if not contours:
         return None
@@ -64,17 +68,18 @@ def mask_polygon(mask: np.ndarray) -> np.ndarray | None:
         return None
     outline = Polygon(poly)
     if outline.is_valid:
-        return poly
+        return poly + 0.5
     # Simplification can fold a thin region onto itself: keep its largest valid part.
     parts = [g for g in getattr(make_valid(outline), "geoms", [make_valid(outline)]) if isinstance(g, Polygon)]
     parts = [g for g in parts if g.area >= 1.0]
-    return np.asarray(max(parts, key=lambda g: g.area).exterior.coords)[:-1] if parts else None
+    return np.asarray(max(parts, key=lambda g: g.area).exterior.coords)[:-1] + 0.5 if parts else None
 
 
 def polygon_mask(points: np.ndarray, height: int, width: int) -> np.ndarray:
-    """Boolean (H, W) raster of a polygon given in pixel coordinates (pixel centres)."""
+    """Boolean (H, W) raster of a polygon in continuous image coordinates (pixel (i, j) covers
+    [i, i+1] x [j, j+1]): the pixels whose centres it covers, its outline included."""
     mask = np.zeros((height, width), np.uint8)
-    cv2.fillPoly(mask, [np.rint(np.asarray(points, float)).astype(np.int32)], 1)
+    cv2.fillPoly(mask, [np.floor(np.asarray(points, float)).astype(np.int32)], 1)
     return mask.astype(bool)
 
 

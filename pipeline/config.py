@@ -15,6 +15,7 @@ import yaml
 from pydantic import AfterValidator, BaseModel, Field, ValidationError
 
 from pipeline.config_base import Section
+from pipeline.rules.geometry import GeometryParams
 from pipeline.runtime.config import RuntimeParams
 from schemas.errors import EndoCausalError
 from schemas.vocab import InstanceClass, ProposerBackend, Split
@@ -159,6 +160,13 @@ class LabelParams(Section):
     write_margin: float = Field(0.25, ge=0, description="memory write: area exceeds the best so far by this fraction")
     polyp_margin_px: float = Field(24, ge=0, description="a polyp this near the path gives avoid_polyp_contact")
     centre_fraction: float = Field(0.15, gt=0, lt=0.5, description="spatial words: half-width of the centre band")
+    offset_quantum_px: int = Field(
+        20, ge=1, description="the reasoning's target offset is rounded to a multiple of this (1: exact pixels)"
+    )
+    min_visible_px: float = Field(
+        100, gt=0, description="a lesion is present where its hull covers this many px at a decision (SPEC 3.13)"
+    )
+    geometry: GeometryParams = GeometryParams()
 
 
 class Sam3Params(Section):
@@ -322,7 +330,6 @@ class PointMapParams(Section):
     """Per-view point maps (SPEC §3.16, pipeline/pointmaps)."""
 
     backend: Literal["photometric", "da3"] = Field("photometric", description="photometric: embedded; da3: DA3")
-    frame_stride: int = Field(2, ge=1, description="every n-th frame of the reconstruction-active interval")
     photometric: PhotometricParams = PhotometricParams()
     da3: Da3Params = Da3Params()
 
@@ -366,7 +373,6 @@ class RobotTrialParams(Section):
     unseen_trials_per_procedure: int = Field(
         2, ge=0, description="trials per organ on phantoms the sample never used (generalisation, reported apart)"
     )
-    min_visible_px: int = Field(100, ge=1, description="a lesion seen this large at a decision is available")
 
 
 class EvaluateParams(Section):

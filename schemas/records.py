@@ -15,6 +15,7 @@ from typing import Annotated, ClassVar, Self
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, FiniteFloat, model_validator
 
 from schemas.vocab import (
+    ActionSource,
     EventType,
     InstanceClass,
     MotionAction,
@@ -31,7 +32,7 @@ from schemas.vocab import (
     Termination,
 )
 
-SCHEMA_VERSION = "1.0.0"
+SCHEMA_VERSION = "1.1.0"
 
 
 class RecordingSource(StrEnum):
@@ -252,12 +253,16 @@ class Decision(Record):
     target_cx: Pixels | None = None
     target_cy: Pixels | None = None
     motion_action: MotionAction
+    action_source: ActionSource = Field(description="motion_action's label source: an override, the target, teleop")
     navigation_state: NavigationState
     safety_constraint: SafetyConstraint
     reconstruction_action: ReconstructionAction
     reconstruction_state_prev: ReconstructionState
     reconstruction_state: ReconstructionState
     geometry_available: bool
+    geometry_frames: list[FrameIndex] = Field(
+        description="the frames whose point maps the decision uses (SPEC 3.11), in order; empty when unavailable"
+    )
     opening_shape: OpeningShape
     reasoning: NonEmpty
     lesion_present_polyp: bool
@@ -282,6 +287,17 @@ class Decision(Record):
                 raise ValueError(f"write_{lesion} requires lesion_present_{lesion}")
         if self.geometry_available == (self.opening_shape is OpeningShape.NOT_OBSERVABLE):
             raise ValueError("opening_shape is 'not observable' exactly when geometry is unavailable")
+        if self.geometry_available != bool(self.geometry_frames):
+            raise ValueError("geometry_frames are listed exactly when geometry is available")
+        if self.geometry_frames and (
+            self.geometry_frames != sorted(set(self.geometry_frames)) or self.geometry_frames[-1] > self.frame_index
+        ):
+            raise ValueError("geometry_frames are distinct, in order and not after the decision's frame")
+        override = {MotionAction.STOP: ActionSource.TERMINATION, MotionAction.BACKWARD: ActionSource.RECOVERY}
+        if self.action_source in override.values() and override.get(self.motion_action) is not self.action_source:
+            raise ValueError(f"action_source {self.action_source.value} labels {self.motion_action.value}")
+        if self.action_source not in override.values() and self.action_source.value != self.target_source.value:
+            raise ValueError("an action from the target or teleop names that source as target_source")
         return self
 
 

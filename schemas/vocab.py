@@ -118,8 +118,21 @@ OPENING_SHAPE_CLASSES: tuple[OpeningShape, ...] = tuple(s for s in OpeningShape 
 
 
 class TargetSource(StrEnum):
-    """Where a motion-action label came from (SPEC §3.7)."""
+    """What the motion rule aims at (SPEC §3.7): the stenosis, else the annotated lumen, else
+    nothing (the logged teleoperation command stands in)."""
 
+    STENOSIS = "stenosis"
+    LUMEN = "lumen"
+    TELEOP = "teleop"
+
+
+class ActionSource(StrEnum):
+    """Where a motion-action label came from (SPEC §3.7, the label source): an override in
+    priority (termination gives stop, a recovery interval backward), else the target's offset by
+    the rule, else the logged teleoperation command."""
+
+    TERMINATION = "termination"
+    RECOVERY = "recovery"
     STENOSIS = "stenosis"
     LUMEN = "lumen"
     TELEOP = "teleop"

@@ -10,6 +10,7 @@ import numpy as np
 
 from pipeline.config import PhotometricParams
 from pipeline.pointmaps.photometric import PhotometricEstimator
+from pipeline.rules.geometry import GeometryParams
 from pipeline.rules.motor_command import MotorCommand
 from pipeline.rules.output_format import DecisionOutput, format_output
 from pipeline.runtime.geometry_worker import GeometryWorker
@@ -105,4 +106,5 @@ class RecordingActuator:
 def worker(wait_decisions: int | None = 1, executor: Executor | None = None) -> GeometryWorker:
     """The real photometric estimator; 16 views at stride 2, a request every 5 decisions."""
     estimator = PhotometricEstimator(PhotometricParams(vignetting=0.0, specular_window_px=5))
-    return GeometryWorker(estimator, INTRINSICS, 16, 2, 5, wait_decisions, executor)
+    params = GeometryParams(view_stride=2, views=16, min_decisions_between=5, wait_decisions=wait_decisions or 1)
+    return GeometryWorker(estimator, INTRINSICS, params, hardware_timing=wait_decisions is None, executor=executor)

@@ -77,7 +77,11 @@ def test_a_changed_action_is_caught_with_its_episode_and_step(copy, params_file,
     dataset, raw = copy
     path = dataset / "tables/decisions.parquet"
     decisions = read_records(path, SplitDecision)
-    target = next(d for d in decisions if d.variant == "original" and not d.is_transition and d.step > 20)
+    target = next(
+        d
+        for d in decisions
+        if d.variant == "original" and not d.is_transition and d.step > 20 and d.action_source.value == "lumen"
+    )
     new = MotionAction.LEFT if target.motion_action is not MotionAction.LEFT else MotionAction.RIGHT
     _rewrite(
         path,

@@ -82,7 +82,7 @@ def test_flips_map_actions_targets_and_words_exactly(axes):
     episode = _episode()
     transform = _transform(hflip="x" in axes, vflip="y" in axes)
     original, _ = label_episode(episode, LABELS)
-    flipped, report = label_episode(augmented_inputs(episode, transform), LABELS, "aug-1")
+    flipped, report = label_episode(augmented_inputs(episode, transform, LABELS.tau_a), LABELS, "aug-1")
     assert len(flipped) == len(original) and report.episode_id == f"{REC}-aug-1"
     assert {d.target_source for d in original} == set(TargetSource)
     assert any(d.motion_action.value.count("_") for d in original)  # diagonal actions are covered too
@@ -99,15 +99,15 @@ def test_flips_map_actions_targets_and_words_exactly(axes):
 
 def test_teleop_directions_follow_the_transform():
     for action in MotionAction:
-        assert _transform(hflip=True).action(action) is _mirror_action(action, "x")
-        assert _transform(vflip=True).action(action) is _mirror_action(action, "y")
+        assert _transform(hflip=True).action(action, 40) is _mirror_action(action, "x")
+        assert _transform(vflip=True).action(action, 40) is _mirror_action(action, "y")
     quarter = _transform(rotation_deg=90)  # counter-clockwise on screen: right -> up -> left
-    assert [quarter.action(a) for a in (MotionAction.RIGHT, MotionAction.UP, MotionAction.DOWN_LEFT)] == [
+    assert [quarter.action(a, 40) for a in (MotionAction.RIGHT, MotionAction.UP, MotionAction.DOWN_LEFT)] == [
         MotionAction.UP,
         MotionAction.LEFT,
         MotionAction.DOWN_RIGHT,
     ]
-    assert _transform(rotation_deg=30).action(MotionAction.FORWARD) is MotionAction.FORWARD
+    assert _transform(rotation_deg=30).action(MotionAction.FORWARD, 40) is MotionAction.FORWARD
 
 
 @pytest.mark.parametrize(
@@ -125,7 +125,9 @@ def test_rotating_a_known_hull_gives_the_hand_computed_action(degrees, centre, e
     events = timeline_events([4, 16, 24, 32, 40, 48, 56])
     episode = inputs(60, events, stenosis, width=W, height=H)
     assert {d.motion_action for d in label_episode(episode, LABELS)[0] if d.frame_index < 56} == {MotionAction.RIGHT}
-    decisions, _ = label_episode(augmented_inputs(episode, _transform(rotation_deg=degrees)), LABELS, "aug-1")
+    decisions, _ = label_episode(
+        augmented_inputs(episode, _transform(rotation_deg=degrees), LABELS.tau_a), LABELS, "aug-1"
+    )
     steered = [d for d in decisions if d.frame_index < 56]
     assert {d.motion_action for d in steered} == {expected}
     assert all(d.target_cx == pytest.approx(centre[0]) and d.target_cy == pytest.approx(centre[1]) for d in steered)

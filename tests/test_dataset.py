@@ -9,6 +9,7 @@ import torch
 from torch.utils.data import DataLoader
 
 from pipeline.core.augment import AugmentTransform
+from pipeline.rules.point_map_pack import pack_point_maps
 from schemas.augment import AugmentVariant
 from schemas.tables import read_records
 from tests.test_assemble import built
@@ -55,24 +56,17 @@ def test_augmented_image_is_the_transformed_original(built):
     assert np.array_equal(dataset[index]["image"].permute(1, 2, 0).numpy(), expected)
 
 
-def test_clip_uses_only_maps_up_to_the_frame(built):
+def test_clip_packs_the_maps_of_the_decisions_geometry_frames(built):
     root = built / "data/endocausal"
     datasets = [EndoCausalDataset(root, s, history=4) for s in ("train", "val", "test")]
-    dataset, index = next(
-        (ds, i)
-        for ds in datasets
-        for i, d in enumerate(ds.decisions)
-        if d.geometry_available and ds.views.get(d.episode_id)
-    )
+    dataset, index = next((ds, i) for ds in datasets for i, d in enumerate(ds.decisions) if len(d.geometry_frames) > 1)
     decision = dataset.decisions[index]
-    views = dataset.views[decision.episode_id]
-    upto = [v for v in views if v.frame_index <= decision.frame_index]
+    views = [dataset.views[decision.episode_id, f] for f in decision.geometry_frames]
+    assert all(v.frame_index <= decision.frame_index for v in views)
     maps = np.load(root / "pointmaps" / views[0].file)
     clip = dataset[index]["clip"].numpy()
-    used = {v.index_in_file for v in upto}
-    for j in range(clip.shape[1]):
-        assert any(np.array_equal(clip[:, j], maps[k].astype(np.float32)) for k in used)
-    assert np.array_equal(clip[:, -1], maps[upto[-1].index_in_file].astype(np.float32))
+    expected = pack_point_maps([maps[v.index_in_file] for v in views]).astype(np.float32)
+    assert np.array_equal(clip, expected) and np.array_equal(clip[:, -1], expected[:, -1])
     off = next(i for i, d in enumerate(dataset.decisions) if not d.geometry_available)
     assert not dataset[off]["clip"].any()
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from pipeline.evaluation.scores import scores
@@ -15,6 +16,7 @@ from schemas.split import SplitDecision
 from schemas.tables import read_records
 from schemas.vocab import LesionClass, MotionAction, ReconstructionState, Split
 from tests.test_assemble import built
+from training.dataset import EndoCausalDataset
 
 __all__ = ["built"]
 SPLIT = Split.TRAIN  # the tiny dataset's 2 recordings are both in train; the scorer only sees originals
@@ -71,12 +73,21 @@ def test_the_labels_score_full_marks_and_the_loop_is_causal(built):
     metrics = scores(results)
     assert metrics["action"] == metrics["reasoning"] == metrics["opening_shape"] == 100.0
     assert metrics["valid_output"] == 100.0 and metrics["episodes"] == len(policy.order)
+    loader = EndoCausalDataset(built / "data/endocausal", SPLIT, history=HISTORY)
     for observation, d in policy.seen:
         # the executed state follows the parsed navigation states by the one rule, as the labels do
         assert observation.reconstruction_state is d.reconstruction_state_prev
         assert not observation.geometry_available or observation.reconstruction_state is ReconstructionState.ON
+        # and the geometry rule on the decisions' clock gives the labels' (the loader's) maps, no later ones
+        assert observation.geometry_available is d.geometry_available, (d.episode_id, d.step)
+        if d.geometry_available:
+            np.testing.assert_array_equal(observation.clip, loader.clip(d))
         assert all(h.shape == observation.image.shape for h in observation.history)
         assert len(observation.history) <= HISTORY
+    steps = [d for _, d in policy.seen]
+    forward = 100 * sum(d.motion_action is MotionAction.FORWARD for d in steps) / len(steps)
+    assert metrics["baselines"]["always_forward_action"] == pytest.approx(forward, abs=0.01)
+    assert 0 < metrics["baselines"]["majority_navigation_state"] <= 100
 
 
 def test_wrong_actions_and_garbage_are_counted_wrong(built, tmp_path):

@@ -145,7 +145,10 @@ def test_an_estimators_own_point_maps_take_precedence():
 # --- the stage, on a tiny simulated sample -------------------------------------------------
 
 
-def _decision(episode: str, recording: str, frame: int, on: bool, variant: str = "original", **extra) -> Decision:
+def _decision(
+    episode: str, recording: str, frame: int, on: bool, variant: str = "original", views: tuple[int, ...] = (), **extra
+) -> Decision:
+    """A decision whose geometry uses the maps of ``views`` (its geometry_frames)."""
     state = "ON" if on else "OFF"
     return Decision(
         episode_id=episode,
@@ -158,13 +161,15 @@ def _decision(episode: str, recording: str, frame: int, on: bool, variant: str =
         image_height=80,
         target_source="teleop",
         motion_action="forward",
+        action_source="teleop",
         navigation_state="traverse_stenosis" if on else "explore_lumen",
         safety_constraint="none",
         reconstruction_action="no_change",
         reconstruction_state_prev=state,
         reconstruction_state=state,
-        geometry_available=False,
-        opening_shape="not observable",
+        geometry_available=bool(views),
+        geometry_frames=list(views),
+        opening_shape="crescent" if views else "not observable",
         reasoning="test",
         lesion_present_polyp=False,
         lesion_present_ulcer=False,
@@ -184,9 +189,9 @@ A, B = "sim-000-esophagus", "sim-001-colon"
 
 @pytest.fixture(scope="module")
 def sample(tmp_path_factory) -> tuple[Path, Params]:
-    """Two 96 x 80 simulated recordings, ingested, and a hand-written decisions table:
-    A is ON from frame 20 to 40 (with an ON transition sample at 22), B never ON; an
-    augmented variant of A, ON throughout, must be ignored."""
+    """Two 96 x 80 simulated recordings, ingested, and a hand-written decisions table: A's
+    decisions use the maps of frames 20 to 40 at stride 2 (a transition sample at 22 one of
+    them), B never has geometry; an augmented variant of A, listing frames, must be ignored."""
     root = tmp_path_factory.mktemp("pointmaps")
     base = load_params("params.yaml")
     params = base.model_copy(
@@ -194,9 +199,10 @@ def sample(tmp_path_factory) -> tuple[Path, Params]:
     )
     write_sample(params, root / "raw", root / "ann", root / "gt")
     ingest(root / "raw", root / "ingest", params.ingest, params.executor)
-    rows = [_decision(f"{A}-original", A, f, 20 <= f <= 40) for f in range(0, 64, 4)]
-    rows += [_decision(f"{A}-original", A, 22, True, is_transition=True)]
-    rows += [_decision(f"{A}-aug-1", A, f, True, variant="aug-1") for f in range(0, 64, 4)]
+    used = {24: (20,), 36: (20, 22, 24, 26, 28, 30), 44: tuple(range(20, 41, 2))}
+    rows = [_decision(f"{A}-original", A, f, 20 <= f <= 40, views=used.get(f, ())) for f in range(0, 64, 4)]
+    rows += [_decision(f"{A}-original", A, 22, True, views=(20,), is_transition=True)]
+    rows += [_decision(f"{A}-aug-1", A, f, True, variant="aug-1", views=(0,) if f else ()) for f in range(0, 64, 4)]
     rows += [_decision(f"{B}-original", B, f, False) for f in range(0, 64, 4)]
     write_table(rows, Decision, root / "decisions.parquet")
     return root, params
@@ -238,11 +244,11 @@ def test_stage_writes_one_file_per_original_episode_and_an_index(sample):
     assert all((root / "again" / p.name).read_bytes() == p.read_bytes() for p in out.iterdir())
 
 
-def test_stage_fails_when_the_video_is_shorter_than_the_active_interval(sample):
+def test_stage_fails_when_the_video_is_shorter_than_the_views(sample):
     root, params = sample
     meta = read_records(root / "ingest" / "recordings.parquet", RecordingMetadata, where={"recording_id": B})[0]
     last = meta.frame_count - 1
-    rows = [_decision(f"{B}-original", B, f, True) for f in (last - 2, last + 6)]  # views last - 2, last, last + 2
+    rows = [_decision(f"{B}-original", B, last + 6, True, views=(last - 2, last, last + 2))]
     write_table(rows, Decision, root / "late.parquet")
     with pytest.raises(ValueError, match=f"ends before frame {last + 2}$"):
         pointmaps(

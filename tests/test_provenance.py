@@ -78,7 +78,7 @@ def test_augmented_sample_carries_its_transform_and_moved_hulls(dataset: Path):
     if d.target_source != "teleop":  # the labels' target is exactly one of the moved hulls of its class
         moved = {i["augmented_hull"]["centroid_x"] for i in doc["instances"] if i["class"] == d.target_source}
         assert d.target_cx in moved
-    assert doc["pointmaps"]["views_available"] == 0
+    assert doc["pointmaps"]["views_used"] == 0
 
 
 def test_point_maps_of_a_geometry_step(dataset: Path):
@@ -87,6 +87,7 @@ def test_point_maps_of_a_geometry_step(dataset: Path):
     doc = json.loads(_provenance(dataset, d.episode_id, str(d.step), "--json").output)
     maps = doc["pointmaps"]
     assert maps["estimator"] == "photometric" and "embedded default" in maps["checkpoint_sha256"]
+    assert maps["view_frames"] == d.geometry_frames and maps["views_used"] == len(d.geometry_frames)
     assert len(maps["packed_view_frames"]) == 16 and max(maps["packed_view_frames"]) <= d.frame_index
 
 

@@ -98,7 +98,7 @@ def anatomy():
 def _record(step: int, nav: NavigationState, named: list[InstanceClass], action=MotionAction.FORWARD):
     seen = [SeenInstance(c, 0, 0) for c in named if c is not InstanceClass.STENOSIS]
     target = (0.0, 0.0) if InstanceClass.STENOSIS in named else None
-    text = reasoning_text(seen, TargetSource.STENOSIS, target, nav, SafetyConstraint.NONE, action, 320, 256, 0.15)
+    text = reasoning_text(seen, TargetSource.STENOSIS, target, nav, SafetyConstraint.NONE, action, 320, 256, 0.15, 20)
     return DecisionRecord(
         step,
         4 * (step - 1),
@@ -130,7 +130,10 @@ def _trial(anatomy, *, polyp_named=True, lost_view=False, stop_short=False, cont
         (N.COMPLETED, st.exit_mm + 2 if stop_short else st.normal_lumen_mm + 2, {1: 3000}, []),
     ]
     decisions = [_record(k + 1, nav, named) for k, (nav, _, _, named) in enumerate(plan)]
-    truth = [FrameTruth(4 * k, s, pixels, 5.0, False, contact and k == 1) for k, (_, s, pixels, _) in enumerate(plan)]
+    truth = [
+        FrameTruth(4 * k, s, pixels, {i: float(n) for i, n in pixels.items()}, 5.0, False, contact and k == 1)
+        for k, (_, s, pixels, _) in enumerate(plan)
+    ]
     report = report or EpisodeReport(True, False, True, OpeningShape.CRESCENT)
     return EpisodeResult(decisions, 17, end or EpisodeEnd.COMPLETED, report, [], []), truth
 

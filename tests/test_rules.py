@@ -2,19 +2,23 @@
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 
 from pipeline.config import LabelParams
 from pipeline.core.labelling import label_episode, sample_frames
-from pipeline.rules.action import labelled_action, motion_action
+from pipeline.rules.action import labelled_action, motion_action, steering_offset
 from pipeline.rules.lesion_memory import LesionMemory
 from pipeline.rules.opening_shape import OpeningShapeError, episode_opening_shape, step_opening_shape
 from pipeline.rules.reasoning import spatial_word
-from pipeline.rules.reconstruction import executed_state, reconstruction_action
+from pipeline.rules.reconstruction import executed_state, reconstruction_command, transition_command
 from pipeline.rules.safety import safety_constraint
 from pipeline.rules.timeline import TimelineError, episode_timeline, navigation_state, recovery_at
 from schemas.vocab import (
+    STEERING_ACTIONS,
+    ActionSource,
     EventType,
     InstanceClass,
     LesionClass,
@@ -25,6 +29,7 @@ from schemas.vocab import (
     ReconstructionState,
     RecoveryKind,
     SafetyConstraint,
+    TargetSource,
     Termination,
 )
 from tests.label_fixtures import Box, event, inputs, timeline_events
@@ -107,21 +112,33 @@ def test_motion_action_rule(dx, dy, action):
     assert motion_action(dx, dy, 40) is MotionAction(action)
 
 
-def test_overrides_take_priority():
-    teleop = MotionAction.LEFT
-    assert labelled_action((100, 0), teleop, recovering=True, terminated=True, tau_a=40) is MotionAction.STOP
-    assert labelled_action((100, 0), teleop, recovering=True, terminated=False, tau_a=40) is MotionAction.BACKWARD
-    assert labelled_action((100, 0), teleop, recovering=False, terminated=False, tau_a=40) is MotionAction.RIGHT
-    assert labelled_action(None, teleop, recovering=False, terminated=False, tau_a=40) is teleop
+def test_overrides_take_priority_and_name_their_label_source():
+    teleop, stenosis, lumen = MotionAction.LEFT, TargetSource.STENOSIS, TargetSource.LUMEN
+    rule = functools.partial(labelled_action, teleop=teleop, tau_a=40)
+    assert rule((100, 0), stenosis, recovering=True, terminated=True) == (MotionAction.STOP, ActionSource.TERMINATION)
+    assert rule((100, 0), lumen, recovering=True, terminated=False) == (MotionAction.BACKWARD, ActionSource.RECOVERY)
+    assert rule((100, 0), stenosis, recovering=False, terminated=False) == (MotionAction.RIGHT, ActionSource.STENOSIS)
+    assert rule((0, -50), lumen, recovering=False, terminated=False) == (MotionAction.UP, ActionSource.LUMEN)
+    assert rule(None, TargetSource.TELEOP, recovering=False, terminated=False) == (teleop, ActionSource.TELEOP)
+
+
+def test_a_steering_command_answers_an_offset_that_the_rule_maps_back():
+    for action in MotionAction:
+        offset = steering_offset(action, 40)
+        assert (offset is None) == (action not in STEERING_ACTIONS)
+        if offset is not None:
+            assert motion_action(*offset, 40) is action and max(map(abs, offset)) == 80
 
 
 def test_reconstruction_command_and_state():
-    t = episode_timeline("ep", timeline_events([3, 10, 21, 30, 40, 44, 50]))
-    assert reconstruction_action(t, 20, 24) is ReconstructionAction.ACTIVATE_3D, "the decision covering frame 21"
-    assert reconstruction_action(t, 21, 22) is ReconstructionAction.ACTIVATE_3D, "its transition sample"
-    assert reconstruction_action(t, 24, 28) is ReconstructionAction.NO_CHANGE
-    assert reconstruction_action(t, 44, 48) is ReconstructionAction.DEACTIVATE_3D
     on, off = ReconstructionState.ON, ReconstructionState.OFF
+    assert reconstruction_command(off, on) is ReconstructionAction.ACTIVATE_3D, "exactly where s^r switches ON"
+    assert reconstruction_command(on, off) is ReconstructionAction.DEACTIVATE_3D
+    assert reconstruction_command(on, on) is reconstruction_command(off, off) is ReconstructionAction.NO_CHANGE
+    t = episode_timeline("ep", timeline_events([3, 10, 21, 30, 40, 44, 50]))
+    assert transition_command(t, 21) is ReconstructionAction.ACTIVATE_3D, "the reconstruction-start frame"
+    assert transition_command(t, 44) is ReconstructionAction.DEACTIVATE_3D, "the reconstruction-stop frame"
+    assert transition_command(t, 10) is None and transition_command(t, 30) is None, "no other event's frame"
     assert executed_state(off, N.ALIGN_STENOSIS) is off and executed_state(on, N.ALIGN_STENOSIS) is on
     assert executed_state(off, N.PREPARE_STENOSIS_ENTRY) is on and executed_state(off, N.TRAVERSE_STENOSIS) is on
     for state in (N.CONFIRM_STENOSIS_END, N.COMPLETED, N.TERMINATED):
@@ -180,11 +197,11 @@ def test_spatial_words(dx, dy, word):
     assert spatial_word(dx, dy, 320, 256, 0.15) == word
 
 
-def test_samples_start_at_the_usable_view_and_add_off_stride_events():
-    t = episode_timeline("ep", timeline_events([5, 10, 20, 30, 40, 44, 50]))
+def test_samples_start_at_the_usable_view_and_add_reconstruction_transitions():
+    t = episode_timeline("ep", timeline_events([5, 10, 21, 30, 41, 46, 50]))
     frames = sample_frames(t, 56, 4)
-    assert frames[0] == (5, True) and frames[1] == (8, False), "no decision before the usable view"
-    assert [f for f, transition in frames if transition] == [5, 10, 30, 50]
+    assert frames[0] == (8, False), "no decision before the usable view"
+    assert [f for f, transition in frames if transition] == [21, 46], "reconstruction start and stop only"
     assert all(f % 4 == 0 for f, transition in frames if not transition)
 
 
@@ -204,7 +221,7 @@ def test_an_episode_end_to_end():
     assert d8.lesion_present_polyp and d8.write_polyp and not d8.lesion_present_stenosis
     assert d8.safety_constraint is SafetyConstraint.AVOID_POLYP_CONTACT
     assert "a polyp at the centre; an ulcer at the lower-right" in d8.reasoning
-    assert "the lumen at the upper side, offset (-40, -48) px" in d8.reasoning
+    assert "the lumen at the upper side, offset (-40, -40) px" in d8.reasoning, "rounded to 20 px"
     d12 = by_frame[(12, False)]
     assert d12.motion_action is MotionAction.BACKWARD
     assert d12.safety_constraint is SafetyConstraint.WITHDRAW_POOR_VISIBILITY
@@ -214,16 +231,18 @@ def test_an_episode_end_to_end():
     assert d24.needs_review and d24.geometry_available and d24.opening_shape is OpeningShape.CRESCENT
     assert d24.reconstruction_state_prev is ReconstructionState.ON
     assert by_frame[(20, False)].reconstruction_action is ReconstructionAction.ACTIVATE_3D
-    assert by_frame[(44, False)].reconstruction_action is ReconstructionAction.DEACTIVATE_3D
+    assert by_frame[(40, False)].reconstruction_action is ReconstructionAction.DEACTIVATE_3D, "distal end: OFF"
+    assert by_frame[(44, False)].reconstruction_action is ReconstructionAction.NO_CHANGE
     assert by_frame[(52, False)].motion_action is MotionAction.STOP
     assert by_frame[(52, False)].navigation_state is N.COMPLETED
-    assert not by_frame[(40, False)].geometry_available
+    assert by_frame[(40, False)].geometry_available, "s^r before it is ON"
+    assert not by_frame[(44, False)].geometry_available
     assert (episode.report_polyp_present, episode.report_ulcer_present, episode.report_stenosis_present) == (
         True,
         True,
         True,
     )
-    assert episode.first_decision_frame == 3 and episode.n_steps == sum(not d.is_transition for d in decisions)
+    assert episode.first_decision_frame == 4 and episode.n_steps == sum(not d.is_transition for d in decisions)
     assert recovery_at(episode_timeline("ep", events), 17) is RecoveryKind.POOR_VISIBILITY
 
 
@@ -237,7 +256,6 @@ def test_safety_with_several_polyps_of_different_outlines():
 
 def test_named_instances_reads_back_the_reasoning_template():
     from pipeline.rules.reasoning import SeenInstance, named_instances, reasoning_text
-    from schemas.vocab import TargetSource
 
     seen = [SeenInstance(InstanceClass.POLYP, -60, -50), SeenInstance(InstanceClass.ULCER, 0, 0)]
     text = reasoning_text(
@@ -250,9 +268,10 @@ def test_named_instances_reads_back_the_reasoning_template():
         320,
         256,
         0.15,
+        20,
     )
     assert named_instances(text) == {InstanceClass.POLYP, InstanceClass.ULCER, InstanceClass.STENOSIS}
     explore, forward = NavigationState.EXPLORE_LUMEN, MotionAction.FORWARD
-    empty = reasoning_text([], TargetSource.TELEOP, None, explore, SafetyConstraint.NONE, forward, 320, 256, 0.15)
+    empty = reasoning_text([], TargetSource.TELEOP, None, explore, SafetyConstraint.NONE, forward, 320, 256, 0.15, 20)
     assert named_instances(empty) == set(), "'no polyp or ulcer in view' names nothing"
     assert named_instances("free text about a polyp") == set()

@@ -20,6 +20,7 @@ from schemas.arrow import arrow_schema
 from schemas.export import EXPORTED_MODELS
 from schemas.records import (
     RECORD_MODELS,
+    SCHEMA_VERSION,
     Decision,
     Episode,
     Event,
@@ -51,12 +52,14 @@ def _decision(step: int, **changes: Any) -> Decision:
         target_cx=170.0,
         target_cy=120.5,
         motion_action="forward",
+        action_source="stenosis",
         navigation_state="align_stenosis",
         safety_constraint="none",
         reconstruction_action="no_change",
         reconstruction_state_prev="OFF",
         reconstruction_state="OFF",
         geometry_available=True,
+        geometry_frames=[0],
         opening_shape="slit-like",
         reasoning="Observation: ...",
         lesion_present_polyp=True,
@@ -215,8 +218,8 @@ def _hulls() -> list[Hull]:
 
 def _examples() -> dict[type[Record], list[Record]]:
     """Two or more valid records per model, Optional fields both set and unset, unsorted."""
-    no_geometry = dict(geometry_available=False, opening_shape="not observable")
-    teleop = dict(target_source="teleop", target_cx=None, target_cy=None)
+    no_geometry = dict(geometry_available=False, geometry_frames=[], opening_shape="not observable")
+    teleop = dict(target_source="teleop", action_source="teleop", target_cx=None, target_cy=None)
     return {
         Intrinsics: [INTRINSICS, Intrinsics(fx=1, fy=2, cx=3, cy=4)],
         RecordingMetadata: [
@@ -307,7 +310,7 @@ def test_arrow_schema_derivation() -> None:
     intrinsics = pa.struct([pa.field(name, pa.float64(), nullable=False) for name in ("fx", "fy", "cx", "cy")])
     assert metadata.field("intrinsics").type == intrinsics
     assert metadata.field("organ").type == pa.string()
-    assert metadata.metadata == {b"schema_name": b"RecordingMetadata", b"schema_version": b"1.0.0"}
+    assert metadata.metadata == {b"schema_name": b"RecordingMetadata", b"schema_version": SCHEMA_VERSION.encode()}
 
     events = arrow_schema(Episode).field("events").type
     assert pa.types.is_list(events) and events.value_type == pa.struct(list(arrow_schema(Event)))
@@ -344,7 +347,7 @@ def test_missing_extra_and_mistyped_columns_are_named(tmp_path: Path) -> None:
     with pytest.raises(SchemaValidationError) as info:
         read_table(path, Decision)
     message = str(info.value)
-    assert message.startswith(f"{path}: schema does not match Decision 1.0.0: ")
+    assert message.startswith(f"{path}: schema does not match Decision {SCHEMA_VERSION}: ")
     assert "missing column 'reasoning' (string)" in message
     assert "column 'frame_index' has type string, expected int64" in message
     assert "extra column 'extra'" in message
@@ -393,8 +396,14 @@ def test_event_cross_field_rules(changes: dict[str, Any], problem: str) -> None:
     ("changes", "problem"),
     [
         (dict(target_cy=None), "set together"),
-        (dict(target_source="teleop"), "not for teleop"),
-        (dict(target_source="lumen", target_cx=None, target_cy=None), "not for teleop"),
+        (dict(target_source="teleop", action_source="teleop"), "not for teleop"),
+        (dict(target_source="lumen", action_source="lumen", target_cx=None, target_cy=None), "not for teleop"),
+        (dict(target_source="lumen"), "names that source as target_source"),
+        (dict(action_source="termination"), "action_source termination labels forward"),
+        (dict(motion_action="backward", action_source="termination"), "action_source termination labels backward"),
+        (dict(geometry_frames=[]), "geometry_frames are listed exactly when"),
+        (dict(geometry_frames=[8, 4]), "distinct, in order and not after"),
+        (dict(frame_index=4, geometry_frames=[8]), "distinct, in order and not after"),
         (dict(lesion_present_polyp=False), "write_polyp requires lesion_present_polyp"),
         (dict(write_ulcer=True), "write_ulcer requires lesion_present_ulcer"),
         (dict(geometry_available=False), "not observable' exactly when"),

@@ -17,6 +17,7 @@ from schemas.records import Decision, Intrinsics, RecordingMetadata, RecordingSo
 from schemas.split import SplitAssignment, SplitDecision
 from schemas.tables import read_records, write_table, write_table_by_group
 from schemas.vocab import (
+    ActionSource,
     MotionAction,
     NavigationState,
     OpeningShape,
@@ -69,12 +70,14 @@ def _decision(recording_id: str, step: int, variant: str = "original") -> Decisi
         target_cx=170.5,
         target_cy=100.25,
         motion_action=MotionAction.FORWARD,
+        action_source=ActionSource.STENOSIS,
         navigation_state=NavigationState.PREPARE_STENOSIS_ENTRY,
         safety_constraint=SafetyConstraint.NONE,
         reconstruction_action=ReconstructionAction.ACTIVATE_3D if step == 1 else ReconstructionAction.NO_CHANGE,
         reconstruction_state_prev=ReconstructionState.OFF,
         reconstruction_state=ReconstructionState.ON,
         geometry_available=True,
+        geometry_frames=[4 * (step - 1)],
         opening_shape=OpeningShape.SLIT_LIKE,
         reasoning=f"step {step} of {recording_id}",
         lesion_present_polyp=step == 2,

@@ -6,6 +6,7 @@ variants are rendered on the fly from the original frame with ``AugmentTransform
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable, Sequence
 from enum import StrEnum
@@ -18,6 +19,7 @@ from torch.utils.data import DataLoader, Dataset
 
 from pipeline.core.augment import AugmentTransform
 from pipeline.core.dataset_layout import DatasetLayout, pointmap_file
+from pipeline.rules.geometry import GeometryParams
 from pipeline.rules.point_map_pack import MAP_SHAPE, VIEWS, pack_point_maps
 from schemas.augment import AugmentVariant
 from schemas.dataset import FrameLocation
@@ -48,10 +50,10 @@ class EndoCausalDataset(Dataset[dict[str, Any]]):
 
     ``image`` is uint8 (3, H, W), ``history`` uint8 (history, 3, H, W): the episode's previous
     ``history`` stride-decision frames, oldest first, the earliest repeated at the start (the
-    current frame when there is none). ``clip`` is float32 (4, 16, 112, 112): the episode's
-    point maps with frame_index <= the decision's frame, packed; zeros when geometry is
-    unavailable. Class targets are indices into their ``schemas.vocab`` enum. With ``image_size``
-    (height, width) every rendered frame is resized to it once (the policy's input size).
+    current frame when there is none). ``clip`` is float32 (4, 16, 112, 112): the maps of the
+    decision's ``geometry_frames``, packed; zeros when geometry is unavailable. Class targets are
+    indices into their ``schemas.vocab`` enum. With ``image_size`` (height, width) every rendered
+    frame is resized to it once (the policy's input size).
     """
 
     def __init__(
@@ -62,6 +64,8 @@ class EndoCausalDataset(Dataset[dict[str, Any]]):
         self.image_size = image_size
         table = self.layout.table
         self.instruction: str = self.layout.read_info()["instruction"]
+        built_with = json.loads(self.layout.params.read_text())  # meta/params.json: the dataset's sections
+        self.geometry = GeometryParams.model_validate(built_with["labels"]["geometry"])
         self.decisions = read_records(table("decisions"), SplitDecision, where={"split": Split(split).value})
         self.episodes = {e.episode_id: e for e in read_records(table("episodes"), Episode)}
         variants = read_records(table("augment_variants"), AugmentVariant)
@@ -70,9 +74,9 @@ class EndoCausalDataset(Dataset[dict[str, Any]]):
         self.frames = {
             (f.recording_id, f.frame_index): (f.file, f.row) for f in read_records(table("frames_index"), FrameLocation)
         }
-        self.views: dict[str, list[PointMapIndex]] = {}
-        for view in read_records(table("pointmap_index"), PointMapIndex):
-            self.views.setdefault(view.episode_id, []).append(view)
+        self.views: dict[tuple[str, int], PointMapIndex] = {
+            (v.episode_id, v.frame_index): v for v in read_records(table("pointmap_index"), PointMapIndex)
+        }
         steps: dict[str, list[int]] = {}
         for d in self.decisions:
             if not d.is_transition:
@@ -116,18 +120,21 @@ class EndoCausalDataset(Dataset[dict[str, Any]]):
         return np.asarray(self._array(pointmap_file(view.file))[view.index_in_file])
 
     def clip(self, decision: SplitDecision) -> np.ndarray:
-        """The packed point maps available at ``decision``: float32 (4, 16, 112, 112)."""
-        views = [v for v in self.views.get(decision.episode_id, []) if v.frame_index <= decision.frame_index]
-        if not decision.geometry_available or not views:
+        """The packed point maps of ``decision``'s ``geometry_frames`` (the geometry rule, SPEC
+        §3.11): float32 (4, 16, 112, 112); zeros when geometry is unavailable."""
+        if not decision.geometry_frames:
             return np.zeros((MAP_SHAPE[0], VIEWS, *MAP_SHAPE[1:]), np.float32)
+        views = [self.views[decision.episode_id, f] for f in decision.geometry_frames]
         return pack_point_maps([self.view_map(v) for v in views]).astype(np.float32)
 
     def __getitem__(self, index: int) -> dict[str, Any]:
         return self.samples([index])[0]
 
     def samples(self, indices: Sequence[int]) -> list[dict[str, Any]]:
-        """The samples at ``indices``, rendering each frame they share once (e.g. a chunk of one episode)."""
+        """The samples at ``indices``, rendering each frame and packing each clip they share once
+        (a chunk of one episode: decisions between two geometry requests share their clip)."""
         rendered: dict[tuple[str, int], torch.Tensor] = {}
+        packed: dict[tuple[str, tuple[int, ...]], torch.Tensor] = {}
 
         def frame(d: SplitDecision, index: int) -> torch.Tensor:
             if (d.episode_id, index) not in rendered:
@@ -137,7 +144,13 @@ class EndoCausalDataset(Dataset[dict[str, Any]]):
                 )
             return rendered[d.episode_id, index]
 
-        return [self._sample(self.decisions[i], frame) for i in indices]
+        def clip(d: SplitDecision) -> torch.Tensor:
+            key = (d.episode_id, tuple(d.geometry_frames))
+            if key not in packed:
+                packed[key] = torch.from_numpy(self.clip(d))
+            return packed[key]
+
+        return [self._sample(self.decisions[i], frame, clip) for i in indices]
 
     def episode_chunks(self, length: int, transitions: bool) -> list[list[list[int]]]:
         """Per episode (sorted by id), its decisions in frame order cut into consecutive chunks of ``length``.
@@ -157,7 +170,12 @@ class EndoCausalDataset(Dataset[dict[str, Any]]):
     def _frame_order(self, index: int) -> tuple[int, bool]:
         return self.decisions[index].frame_index, self.decisions[index].is_transition
 
-    def _sample(self, d: SplitDecision, frame: Callable[[SplitDecision, int], torch.Tensor]) -> dict[str, Any]:
+    def _sample(
+        self,
+        d: SplitDecision,
+        frame: Callable[[SplitDecision, int], torch.Tensor],
+        clip: Callable[[SplitDecision], torch.Tensor],
+    ) -> dict[str, Any]:
         episode = self.episodes[d.episode_id]
         image, history = frame(d, d.frame_index), self.history_frames(d)
         sample: dict[str, Any] = {
@@ -171,7 +189,7 @@ class EndoCausalDataset(Dataset[dict[str, Any]]):
             "history": torch.stack([frame(d, f) for f in history]) if history else image[None][:0],
             "instruction": self.instruction,
             "geometry_available": d.geometry_available,
-            "clip": torch.from_numpy(self.clip(d)),
+            "clip": clip(d),
             "reasoning": d.reasoning,
             "report_polyp_present": episode.report_polyp_present,
             "report_ulcer_present": episode.report_ulcer_present,

@@ -10,14 +10,15 @@ tags in order), followed by the end-of-turn token.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 import torch
 from torch import Tensor
-from transformers import ProcessorMixin
+from transformers import PreTrainedTokenizerBase, ProcessorMixin
 
 from pipeline.rules.output_format import DecisionOutput, format_output
+from schemas.records import Decision
 from schemas.vocab import (
     MotionAction,
     NavigationState,
@@ -27,6 +28,7 @@ from schemas.vocab import (
     SafetyConstraint,
 )
 from training.config import TokenWeightParams
+from training.errors import TrainingError
 
 IGNORE = -100
 
@@ -142,3 +144,24 @@ def encode(
         weights[i, n:end] = torch.tensor(target.weights)
     inputs.update(input_ids=ids, attention_mask=mask, mm_token_type_ids=kinds)
     return Encoded(inputs, lengths, labels, weights)
+
+
+def check_token_budget(tokenizer: PreTrainedTokenizerBase, decisions: Iterable[Decision], max_new_tokens: int) -> int:
+    """The longest target's token count (end-of-turn included); a ``TrainingError`` naming the
+    episode and step of the first target longer than ``max_new_tokens``, which greedy decoding
+    (``train.decode.max_new_tokens``) could never finish. Each decision is checked with its
+    opening shape and with ``not observable`` (geometry dropout), the longer of the two."""
+    longest = 0
+    for d in decisions:
+        for shape in dict.fromkeys((d.opening_shape, OpeningShape.NOT_OBSERVABLE)):
+            output = DecisionOutput(
+                d.reasoning, d.navigation_state, d.safety_constraint, shape, d.motion_action, d.reconstruction_action
+            )
+            count = len(tokenizer(format_output(output), add_special_tokens=False)["input_ids"]) + 1
+            if count > max_new_tokens:
+                raise TrainingError(
+                    f"episode {d.episode_id}, step {d.step} (frame {d.frame_index}): the target is {count} tokens "
+                    f"of the backbone's tokenizer, over train.decode.max_new_tokens = {max_new_tokens}"
+                )
+            longest = max(longest, count)
+    return longest

@@ -38,6 +38,7 @@ from training.errors import TrainingError
 from training.memory import LESIONS, MemoryState
 from training.model import ModelSpec, StenoVLA3D
 from training.pointmap_encoder import load_encoder
+from training.prompting import check_token_budget
 
 LOSSES = ("lm", "lesion", "write", "report", "shape")
 
@@ -133,6 +134,7 @@ def train_stage(
         model = load_checkpoint(init, spec, trainable=True)
     model.to(device).train()
     dataset = EndoCausalDataset(data, "train", history=spec.prompt.history, image_size=spec.prompt.image_size)
+    check_token_budget(model.processor.tokenizer, dataset.decisions, params.decode.max_new_tokens)
     builder = ChunkBuilder(
         model.processor, spec.prompt, spec.controller_state, settings.token_weights, params.loss.review, spec.ablation
     )

@@ -216,7 +216,7 @@ def _label_job(job: _LabelJob) -> tuple[list[Violation], int]:
     inputs = read_episode_inputs(meta, tables / "hulls.parquet", tables, tables)
     try:
         if job.variant is not None:
-            inputs = augmented_inputs(inputs, AugmentTransform.from_record(job.variant))
+            inputs = augmented_inputs(inputs, AugmentTransform.from_record(job.variant), job.labels.tau_a)
         decisions, episode = label_episode(inputs, job.labels, variant)
     except OpeningShapeError as exc:
         expected = "one opening shape per episode (SPEC 3.11)"

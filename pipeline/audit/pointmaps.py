@@ -1,6 +1,6 @@
 """Audit of the point maps (SPEC §3.16): which views exist, who estimated them, and every stored map.
 
-The views of each original episode must be those ``pipeline.stages.pointmaps.table_views`` gives
+The views of each original episode must be those ``pipeline.core.pointmap_views.table_views`` gives
 for its decisions, estimated by ``pointmaps.backend`` with the dataset's pointmaps parameters.
 Each file is float16 (n, 4, 112, 112) with one view per index row; in each view M is 0 or 1,
 XYZ are 0 where M is 0, Z is positive where M is 1, the valid fraction is the index's, and the
@@ -20,7 +20,7 @@ from pipeline.audit.core import CheckResult, show
 from pipeline.config import AuditParams, ExecutorParams, params_hash
 from pipeline.core.dataset_layout import DatasetDir, pointmap_file
 from pipeline.core.executor import map_episodes
-from pipeline.core.pointmap_views import table_views
+from pipeline.core.pointmap_views import COLUMNS, table_views
 from pipeline.pointmaps import SCALE_PERCENTILE, PointMap
 from pipeline.rules.point_map_pack import MAP_SHAPE
 from schemas.audit import AuditCheck, Violation
@@ -92,9 +92,9 @@ def pointmap_check(ds: DatasetDir, params: AuditParams, executor: ExecutorParams
     by_episode: dict[str, list[PointMapIndex]] = defaultdict(list)
     for v in index:
         by_episode[v.episode_id].append(v)
-    columns = ["episode_id", "recording_id", "frame_index", "reconstruction_state"]
-    decisions = pq.read_table(ds.layout.table("decisions"), columns=columns, filters=[("variant", "==", ORIGINAL)])
-    expected = {e.episode_id: e.frames for e in table_views(decisions, p.frame_stride)}
+    originals = [("variant", "==", ORIGINAL)]
+    decisions = pq.read_table(ds.layout.table("decisions"), columns=list(COLUMNS), filters=originals)
+    expected = {e.episode_id: e.frames for e in table_views(decisions)}
     provenance = {"estimator": p.backend, "params_hash": params_hash(p)}
     for episode in sorted(set(expected) | set(by_episode)):
         views = by_episode.get(episode, [])

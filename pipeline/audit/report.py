@@ -15,6 +15,7 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from pipeline.audit.run import AuditResult
+from pipeline.rules import RULE_VERSION
 from schemas.atomic import atomic_path
 from schemas.audit import CHECK_DESCRIPTIONS, AuditCheck
 
@@ -31,6 +32,7 @@ def summary(result: AuditResult) -> dict[str, object]:
     counts = result.counts()
     return {
         "passed": result.passed,
+        "rule_version": RULE_VERSION,  # the rules every label was re-derived with
         "violations": {"total": len(result.violations), **{c.value: counts[c] for c in AuditCheck}},
         "checked": dict(result.checked),
         "skipped_checks": len(result.skipped),
@@ -135,6 +137,7 @@ def _html(result: AuditResult, listed: int) -> str:
 <html lang="en"><head><meta charset="utf-8"><title>EndoCausal audit</title><style>{_STYLE}</style></head>
 <body>
 <h1>EndoCausal audit: {verdict}</h1>
+<p>Labels re-derived with the rules <code>{RULE_VERSION}</code>.</p>
 {_table(("", ""), facts)}
 <h2>Checks</h2>
 {_table(("check", "what it verifies", "violations"), checks)}

@@ -17,7 +17,6 @@ import dataclasses
 import functools
 import hashlib
 import itertools
-import math
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -29,7 +28,7 @@ from numpy.typing import ArrayLike
 from pipeline.config import AugmentParams
 from pipeline.core.labelling import EpisodeInputs, episode_id
 from pipeline.core.video import iter_video_frames
-from pipeline.rules.action import motion_action
+from pipeline.rules.action import motion_action, steering_offset
 from pipeline.rules.motor_command import motor_command
 from schemas.atomic import atomic_path
 from schemas.augment import AugmentVariant
@@ -40,7 +39,6 @@ from schemas.tables import read_records
 from schemas.vocab import MotionAction, Split
 
 _GREY = np.array([0.299, 0.587, 0.114], np.float32)  # ITU-R 601 luma, as torchvision
-_SECTOR = math.sin(math.pi / 8)  # tau for a unit vector: the action rule then picks the nearest of 8 directions
 
 
 @dataclasses.dataclass(frozen=True)
@@ -189,26 +187,27 @@ class AugmentTransform:
             )
         ]
 
-    def action(self, action: MotionAction) -> MotionAction:
-        """A logged teleop command as the variant sees it: its in-plane direction carried by
-        the affine and re-quantised by the action rule; forward, backward and stop unchanged."""
-        command = motor_command(action)
-        if not (command.yaw or command.pitch):
+    def action(self, action: MotionAction, tau_a: float) -> MotionAction:
+        """A logged teleop command as the variant sees it: the offset it answers
+        (:func:`~pipeline.rules.action.steering_offset`) carried by the affine and labelled by the
+        action rule with ``tau_a`` (SPEC §3.7); forward, backward and stop unchanged."""
+        offset = steering_offset(MotionAction(action), tau_a)
+        if offset is None:
             return MotionAction(action)
-        direction = np.array([command.yaw, -command.pitch]) / math.hypot(command.yaw, command.pitch)  # image x, y
-        dx, dy = (self.matrix[:, :2] @ direction).tolist()
-        return motion_action(dx, dy, _SECTOR)
+        dx, dy = (self.matrix[:, :2] @ np.array(offset)).tolist()
+        return motion_action(dx, dy, tau_a)
 
 
-def augmented_inputs(inputs: EpisodeInputs, transform: AugmentTransform) -> EpisodeInputs:
-    """An episode's inputs as the variant sees them: hulls and teleop commands transformed.
+def augmented_inputs(inputs: EpisodeInputs, transform: AugmentTransform, tau_a: float) -> EpisodeInputs:
+    """An episode's inputs as the variant sees them: hulls and teleop commands transformed
+    (the commands' directions re-labelled by the action rule with ``tau_a``).
 
     Events and the annotated opening shape stay: flips and rotations keep the opening's class.
     """
     meta = inputs.metadata
     if (meta.width, meta.height) != (transform.width, transform.height):
         raise ValueError(f"{meta.recording_id}: frames are {meta.width}x{meta.height}, {transform.variant} is not")
-    moved = {a: transform.action(a) for a in MotionAction}
+    moved = {a: transform.action(a, tau_a) for a in MotionAction}
     updates = {
         a: {"action": b, **{f"motor_{k}": v for k, v in motor_command(b)._asdict().items()}} for a, b in moved.items()
     }

@@ -3,9 +3,14 @@
 Each episode is replayed at stride four through a ``Policy`` exactly as at inference: the
 decision sees only current and past frames, the instruction, the executed reconstruction
 state - set from the *parsed* navigation state by the one rule (``executed_state``), never
-from the labels - and the completed geometry of the active interval (the episode's
-precomputed maps from the frame the executed state turned ON up to the current frame).
-Every generated string goes through ``parse_output``: a malformed field counts as wrong.
+from the labels - and the completed geometry of the active interval: the geometry rule
+(:class:`pipeline.rules.geometry.GeometryClock`, the runtime's) runs over the decisions' frame
+clock on the predicted executed states, so a decision never sees the maps of a request that
+would not have returned yet, nor of its own or later frames. A request's maps are the
+episode's precomputed ones for its view frames (the estimator's output for those frames); a
+view the recording has no map for (a predicted interval outside the labelled one) is left out
+of the request, and a request left with no view completes empty. Every generated string goes
+through ``parse_output``: a malformed field counts as wrong.
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pipeline.rules.geometry import GeometryClock
 from pipeline.rules.output_format import ParsedOutput, parse_output
 from pipeline.rules.point_map_pack import pack_point_maps
 from pipeline.rules.reconstruction import executed_state
@@ -58,9 +64,9 @@ def episode_decisions(dataset: EndoCausalDataset) -> Iterator[tuple[str, list[Sp
         yield episode_id, sorted(by_episode[episode_id], key=lambda d: d.frame_index)
 
 
-def _clip(dataset: EndoCausalDataset, episode_id: str, since: int, frame: int) -> np.ndarray | None:
-    """The packed maps of the active interval [since, frame], or None when there are none yet."""
-    views = [v for v in dataset.views.get(episode_id, []) if since <= v.frame_index <= frame]
+def _clip(dataset: EndoCausalDataset, episode_id: str, frames: Sequence[int]) -> np.ndarray | None:
+    """The packed precomputed maps of ``frames`` that the episode has, or None when it has none."""
+    views = [dataset.views[episode_id, f] for f in frames if (episode_id, f) in dataset.views]
     if not views:
         return None
     return pack_point_maps([dataset.view_map(v) for v in views]).astype(np.float32)
@@ -71,13 +77,15 @@ def evaluate_episode(
 ) -> OpenLoopEpisode:
     """Replay one recorded episode through ``policy`` (reset first) and collect its results."""
     policy.reset()
-    state, on_since = ReconstructionState.OFF, -1
+    state = ReconstructionState.OFF
+    clock = GeometryClock(dataset.geometry)  # the rule the dataset's labels were built with
     frames: list[np.ndarray] = []
     steps: list[OpenLoopStep] = []
     probabilities = {}
     for d in decisions:
         image = dataset.frame(d, d.frame_index)
-        clip = _clip(dataset, episode_id, on_since, d.frame_index) if state is ReconstructionState.ON else None
+        clock.poll(d.step)
+        clip = _clip(dataset, episode_id, clock.available)
         observation = Observation(
             step=d.step,
             frame_index=d.frame_index,
@@ -96,10 +104,9 @@ def evaluate_episode(
         steps.append(OpenLoopStep(episode_id, d.step, d, parsed, latency))
         frames.append(image)
         if parsed.navigation_state is not None:
-            new_state = executed_state(state, parsed.navigation_state)
-            if new_state is ReconstructionState.ON and state is ReconstructionState.OFF:
-                on_since = d.frame_index
-            state = new_state
+            state = executed_state(state, parsed.navigation_state)
+        clock.switch(d.frame_index, state)
+        clock.maybe_submit(d.step, d.frame_index)
     episode = dataset.episodes[episode_id]
     predicted = EpisodeReport.predicted(probabilities, (s.parsed.opening_shape for s in steps))
     return OpenLoopEpisode(episode_id, tuple(steps), EpisodeReport.target(episode), predicted)

@@ -3,7 +3,9 @@
 Semantic = exact match after removing whitespace over the strings of the reasoning field and
 the per-step opening shape (one each per decision) and the episode report (one per episode);
 Action = exact match of ``motion_action``. Also accuracy, the navigation-state accuracy per
-annotated state, the action confusion matrix and the per-decision latency.
+annotated state, the action confusion matrix and the per-decision latency; and, so a reader
+sees what the policy adds, the baselines on the same decisions: the Action of an answer that
+is always ``forward`` and the navigation-state accuracy of always the majority state.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import numpy as np
 
 from pipeline.evaluation.open_loop import OpenLoopEpisode
 from pipeline.rules.output_format import normalised
-from schemas.vocab import NavigationState
+from schemas.vocab import MotionAction, NavigationState
 
 
 def _matches(found: str | None, expected: str) -> bool:
@@ -58,6 +60,12 @@ def scores(results: Sequence[OpenLoopEpisode], reasoning_trained: bool = True) -
         },
         "decisions": len(steps),
         "episodes": len(results),
+        "baselines": {  # what answers that ignore the input score on the same decisions
+            "always_forward_action": percent([s.target.motion_action is MotionAction.FORWARD for s in steps]),
+            "majority_navigation_state": percent(
+                [s.target.navigation_state is state_total.most_common(1)[0][0] for s in steps]
+            ),
+        },
         "latency_s": {
             "mean": round(float(np.mean([s.latency_s for s in steps])), 4),
             "p95": round(float(np.percentile([s.latency_s for s in steps], 95)), 4),

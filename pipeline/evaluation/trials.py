@@ -14,8 +14,9 @@ Every trial has its own motion seed (the tip's heading drift and the sensor nois
 on one phantom differ; all draws come from ``robot_trial.seed``. A trial is judged from the
 simulator's ground truth on the five criteria of SPEC §4:
 
-1. ``lesions_detected``: every available polyp or ulcer (seen at least ``min_visible_px``
-   large at a decision) is named in the reasoning at a decision where it is in view;
+1. ``lesions_detected``: every available polyp or ulcer (its hull covering at least
+   ``labels.min_visible_px`` at a decision: SPEC §3.13, the labels' and the expert's rule) is
+   named in the reasoning at a decision where it is in view;
 2. ``stenosis_kept_in_view``: the reasoning names the stenosis opening while it is in view,
    the policy confirms it (navigation state align_stenosis or later), and from then until the
    tip reaches the entry the opening is in view at every decision;
@@ -23,7 +24,7 @@ simulator's ground truth on the five criteria of SPEC §4:
 4. ``stop_in_normal_lumen``: the policy ends the episode with ``stop`` and ``completed`` with
    the tip past the stenosis's distal shoulder (the normal lumen);
 5. ``report_correct``: the report (memory heads at 0.5, last valid opening shape) equals the
-   truth: the available polyp / ulcer, the stenosis, the phantom's opening shape.
+   truth: the classes present by SPEC §3.13 and the phantom's opening shape.
 
 A failed trial's primary cause is the first, in this order, of the causes of its failed
 criteria: ``detection`` (a lesion not named, the stenosis not identified), ``reasoning``
@@ -47,11 +48,11 @@ from pipeline.phantom.episode import RecordingSpec
 from pipeline.phantom.recordings import recording_specs
 from pipeline.phantom.render import STENOSIS, instance_table
 from pipeline.rules.reasoning import named_instances
-from pipeline.rules.report import EpisodeReport
+from pipeline.rules.report import EpisodeReport, present_classes, visible
 from pipeline.runtime.loop import DecisionRecord, EpisodeEnd, EpisodeResult
 from pipeline.runtime.sim_backend import FrameTruth
 from schemas.errors import EndoCausalError
-from schemas.vocab import OPENING_SHAPE_CLASSES, InstanceClass, NavigationState, Organ, PolicyName
+from schemas.vocab import OPENING_SHAPE_CLASSES, InstanceClass, LesionClass, NavigationState, Organ, PolicyName
 
 PROCEDURES = (Organ.ESOPHAGUS, Organ.COLON)
 CRITERIA = ("lesions_detected", "stenosis_kept_in_view", "no_polyp_contact", "stop_in_normal_lumen", "report_correct")
@@ -170,7 +171,7 @@ def trial_specs(params: Params) -> list[TrialSpec]:
     return seen_trials(params) + unseen_trials(params)
 
 
-def judge_trial(result: EpisodeResult, truth: list[FrameTruth], anatomy: Anatomy, min_visible_px: int) -> Verdict:
+def judge_trial(result: EpisodeResult, truth: list[FrameTruth], anatomy: Anatomy, min_visible_px: float) -> Verdict:
     """The five criteria of SPEC §4 from the simulator's ground truth (see the module doc)."""
     at = {t.frame_index: t for t in truth}
     decisions = result.decisions
@@ -179,14 +180,24 @@ def judge_trial(result: EpisodeResult, truth: list[FrameTruth], anatomy: Anatomy
     def px(d: DecisionRecord, instance_id: int) -> int:
         return at[d.frame_index].pixels.get(instance_id, 0)
 
+    def area(d: DecisionRecord, instance_id: int) -> float:
+        return (at[d.frame_index].hull_areas or {}).get(instance_id, 0.0)
+
+    table = instance_table(anatomy)
+    largest = [
+        {
+            LesionClass(c.value): max((area(d, i.instance_id) for i in table if i.instance_class is c), default=0.0)
+            for c in (InstanceClass.POLYP, InstanceClass.ULCER, InstanceClass.STENOSIS)
+        }
+        for d in decisions
+    ]
+    present = present_classes(largest, min_visible_px)
     failures: list[Failure] = []
-    available: set[InstanceClass] = set()
-    for info in instance_table(anatomy):
+    for info in table:
         if info.instance_class not in (InstanceClass.POLYP, InstanceClass.ULCER):
             continue
-        if not any(px(d, info.instance_id) >= min_visible_px for d in decisions):
+        if not any(visible(area(d, info.instance_id), min_visible_px) for d in decisions):
             continue
-        available.add(info.instance_class)
         if not any(px(d, info.instance_id) and info.instance_class in n for d, n in zip(decisions, named)):
             detail = f"{info.instance_class.value} {info.index} was in view but never named"
             failures.append(Failure("lesions_detected", FailureCause.DETECTION, detail))
@@ -222,7 +233,9 @@ def judge_trial(result: EpisodeResult, truth: list[FrameTruth], anatomy: Anatomy
         detail = f"ended by {result.end.value} at s = {s_end:.1f} mm"
         failures.append(Failure("stop_in_normal_lumen", FailureCause.NAVIGATION, detail))
 
-    expected = EpisodeReport(InstanceClass.POLYP in available, InstanceClass.ULCER in available, True, stenosis.shape)
+    expected = EpisodeReport(
+        LesionClass.POLYP in present, LesionClass.ULCER in present, LesionClass.STENOSIS in present, stenosis.shape
+    )
     if result.report != expected:
         detail = f"reported {result.report.text()!r}, truth {expected.text()!r}"
         failures.append(Failure("report_correct", FailureCause.REPORTING, detail))

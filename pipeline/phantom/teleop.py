@@ -25,6 +25,7 @@ from pipeline.phantom.anatomy import Anatomy
 from pipeline.phantom.progress import (
     WALL_RECOVERY_FRAMES,
     entered,
+    in_normal_lumen,
     past_stenosis,
     ready_for_entry,
     stenosis_confirmed,
@@ -249,8 +250,8 @@ class ScriptedTeleoperator:
                 self._emit(EventType.RECONSTRUCTION_STOP, f)
                 self._enter(Phase.RETURN, f)
         elif self.phase is Phase.RETURN:
-            if f - self._phase_start >= self.params.settle_frames:
-                self._terminate(f, Termination.COMPLETE)
+            if f - self._phase_start >= self.params.settle_frames and in_normal_lumen(s, st):
+                self._terminate(f, Termination.COMPLETE)  # as the trial judge asks: stop in the normal lumen
 
     def _decide(self, ids: np.ndarray) -> MotionAction:
         if self.phase is Phase.INSPECT:

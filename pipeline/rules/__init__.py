@@ -1,3 +1,3 @@
 """The paper's rules as pure functions; every consumer imports them from here."""
 
-RULE_VERSION = "endocausal-rules-1.0.0"  # bump when any rule's output changes
+RULE_VERSION = "endocausal-rules-2.0.0"  # bump when any rule's output changes

@@ -3,11 +3,14 @@
 Built only from the labels of the decision's own frame and the episode's past, so it never
 uses the future; the same inputs always give the same text. Spatial words come from a 3x3
 grid around the image centre (a centre band of ``centre_fraction`` of the width / height on
-each side), so a mirrored frame gets the mirrored words.
+each side), so a mirrored frame gets the mirrored words. The target's offset is rounded to
+``labels.offset_quantum_px`` (20 px): exact pixels would make every reasoning string unique to
+its frame, and Semantic (an exact match) a score no policy could earn.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -60,8 +63,14 @@ def spatial_word(dx: float, dy: float, width: int, height: int, centre_fraction:
     return f"{vertical or horizontal} side" if vertical or horizontal else "centre"
 
 
-def _offset(dx: float, dy: float) -> str:
-    return f"({round(dx):+d}, {round(dy):+d}) px"
+def quantised(value: float, quantum: int) -> int:
+    """``value`` rounded to the nearest multiple of ``quantum`` (halves away from zero)."""
+    steps = math.floor(abs(value) / quantum + 0.5)
+    return int(math.copysign(steps * quantum, value)) if steps else 0
+
+
+def _offset(dx: float, dy: float, quantum: int) -> str:
+    return f"({quantised(dx, quantum):+d}, {quantised(dy, quantum):+d}) px"
 
 
 def action_phrase(action: MotionAction) -> str:
@@ -78,8 +87,9 @@ def reasoning_text(
     width: int,
     height: int,
     centre_fraction: float,
+    offset_quantum_px: int,
 ) -> str:
-    """R_k for one decision."""
+    """R_k for one decision; the target's offset rounded to ``offset_quantum_px`` (SPEC §3.12)."""
     lesions = [s for s in seen if s.instance_class in (InstanceClass.POLYP, InstanceClass.ULCER)]
     parts = sorted(
         f"{_NAMES[s.instance_class]} at the {spatial_word(s.dx, s.dy, width, height, centre_fraction)}" for s in lesions
@@ -88,7 +98,7 @@ def reasoning_text(
         dx, dy = target_offset
         name = _NAMES[InstanceClass.STENOSIS if target_source is TargetSource.STENOSIS else InstanceClass.LUMEN]
         where = spatial_word(dx, dy, width, height, centre_fraction)
-        parts.append(f"{name} at the {where}, offset {_offset(dx, dy)} from the image centre")
+        parts.append(f"{name} at the {where}, offset {_offset(dx, dy, offset_quantum_px)} from the image centre")
     else:
         parts.append("no stenosis or lumen target in view")
     return (

@@ -9,15 +9,25 @@ _ON = frozenset({NavigationState.PREPARE_STENOSIS_ENTRY, NavigationState.TRAVERS
 _OFF = frozenset({NavigationState.CONFIRM_STENOSIS_END, NavigationState.COMPLETED, NavigationState.TERMINATED})
 
 
-def reconstruction_action(timeline: Timeline, frame: int, next_frame: int) -> ReconstructionAction:
-    """The target command of the sample covering frames [frame, next_frame): ``activate_3d``
-    if the reconstruction-start event falls in it, ``deactivate_3d`` for reconstruction
-    stop (start wins when both do), else ``no_change``."""
-    if frame <= timeline.reconstruction_start < next_frame:
+def reconstruction_command(previous: ReconstructionState, new: ReconstructionState) -> ReconstructionAction:
+    """The command target of a decision (SPEC §3.8): ``activate_3d`` exactly where s^r switches
+    OFF -> ON, ``deactivate_3d`` where it switches ON -> OFF, else ``no_change``."""
+    if previous is ReconstructionState.OFF and new is ReconstructionState.ON:
         return ReconstructionAction.ACTIVATE_3D
-    if frame <= timeline.reconstruction_stop < next_frame:
+    if previous is ReconstructionState.ON and new is ReconstructionState.OFF:
         return ReconstructionAction.DEACTIVATE_3D
     return ReconstructionAction.NO_CHANGE
+
+
+def transition_command(timeline: Timeline, frame: int) -> ReconstructionAction | None:
+    """The command of an off-stride transition sample (SPEC §3.8): ``activate_3d`` on the
+    reconstruction-start frame, ``deactivate_3d`` on the reconstruction-stop frame; None on
+    every other frame, which is no transition sample."""
+    if frame == timeline.reconstruction_start:
+        return ReconstructionAction.ACTIVATE_3D
+    if frame == timeline.reconstruction_stop:
+        return ReconstructionAction.DEACTIVATE_3D
+    return None
 
 
 def executed_state(previous: ReconstructionState, state: NavigationState) -> ReconstructionState:

@@ -1,4 +1,5 @@
-"""The episode-level lesion report (SPEC §4, Inference): memory heads at 0.5 plus o_{k*}.
+"""The episode-level lesion report (SPEC §4, Inference): memory heads at 0.5 plus o_{k*};
+and what makes a class present in it (SPEC §3.13).
 
 One fixed template, used for the training target, the open-loop Semantic score and the
 closed-loop trial's report check.
@@ -51,6 +52,20 @@ class EpisodeReport:
             probabilities[LesionClass.STENOSIS] >= REPORT_THRESHOLD,
             last_valid_shape(step_shapes),
         )
+
+
+def present_classes(
+    decision_areas: Iterable[Mapping[LesionClass, float]], min_visible_px: float
+) -> frozenset[LesionClass]:
+    """SPEC §3.13, for the labels, the trial judge and the expert alike: the classes with a
+    reviewed instance (here: its hull) covering at least ``min_visible_px`` pixels at one of the
+    episode's decisions. ``decision_areas``: per decision, the largest hull area of each class."""
+    return frozenset(c for areas in decision_areas for c, area in areas.items() if visible(area, min_visible_px))
+
+
+def visible(hull_area: float, min_visible_px: float) -> bool:
+    """An instance counts as seen at a decision (SPEC §3.13): its hull covers ``min_visible_px``."""
+    return hull_area >= min_visible_px
 
 
 def last_valid_shape(step_shapes: Iterable[OpeningShape | None]) -> OpeningShape:

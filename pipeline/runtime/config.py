@@ -1,21 +1,11 @@
-"""Typed view of the ``runtime:`` section of params.yaml: the closed loop, its geometry worker and the lab robot."""
+"""Typed view of the ``runtime:`` section of params.yaml: the closed loop and the lab robot (the loop's
+geometry requests follow ``labels.geometry``, the rule the labels use)."""
 
 from __future__ import annotations
 
 from pydantic import Field
 
 from pipeline.config_base import Section
-
-
-class GeometryWorkerParams(Section):
-    """The closed loop's asynchronous geometry worker (pipeline/runtime/geometry_worker.py); its
-    views are every ``pointmaps.frame_stride``-th frame of the active interval."""
-
-    views: int = Field(16, ge=1, le=16, description="views per request at most: the active interval's latest")
-    min_decisions_between: int = Field(5, ge=1, description="decisions from one request to the next, at least")
-    sim_wait_decisions: int = Field(
-        1, ge=1, description="simulation: a request made at decision k is complete at decision k + this"
-    )
 
 
 class HardwareParams(Section):
@@ -41,5 +31,4 @@ class RuntimeParams(Section):
     history: int = Field(4, ge=0, description="previous decision frames in each observation")
     max_decisions: int = Field(150, ge=1, description="an episode the policy has not ended stops here")
     max_invalid_outputs: int = Field(3, ge=1, description="malformed outputs in a row that end the episode")
-    geometry: GeometryWorkerParams = GeometryWorkerParams()
     hardware: HardwareParams = HardwareParams()

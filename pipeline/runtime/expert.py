@@ -1,14 +1,15 @@
 """The rule-based expert policy: the dataset's labelling rules applied to the simulator's ground truth.
 
 At each decision the expert reads the phantom's true instance masks, outlines and hulls them
-exactly as the annotation path does (:func:`annotator.masks.mask_polygon`, then
-:func:`pipeline.core.hulls.convex_hulls`), and labels the frame with the same code as the labels
+exactly as the annotation path does (:func:`pipeline.runtime.sim_backend.ground_truth_hulls`),
+and labels the frame with the same code as the labels
 stage (:func:`pipeline.core.labelling.frame_labels`: target, motion action, safety constraint,
 lesion areas; :func:`pipeline.rules.reasoning.reasoning_text`). Its timeline events are the
 teleoperator's ground-truth milestones (:mod:`pipeline.phantom.progress`), logged as they
-happen; the navigation state and reconstruction command come from that timeline by rules 6
-and 8, with not-yet-happened events in the far future. The report heads are 0/1: a class is
-present once its hull has been seen (:class:`pipeline.rules.lesion_memory.LesionMemory`).
+happen; the navigation state comes from that timeline by rule 6, with not-yet-happened events in the far
+future, and the reconstruction command is the switch of the executed state it sets (rule 8).
+The report heads are 0/1: a class is present once its hull has covered
+``labels.min_visible_px`` at a decision (rule 13, :func:`pipeline.rules.report.present_classes`).
 
 It is an upper bound for a learned policy and a check of the runtime: it needs the loop's
 geometry (for the opening shape) and its termination to succeed.
@@ -18,11 +19,7 @@ from __future__ import annotations
 
 import sys
 
-import numpy as np
-
-from annotator.masks import mask_polygon
 from pipeline.config import Params
-from pipeline.core.hulls import convex_hulls
 from pipeline.core.labelling import frame_labels
 from pipeline.phantom.progress import (
     WALL_RECOVERY_FRAMES,
@@ -33,45 +30,20 @@ from pipeline.phantom.progress import (
     stenosis_confirmed,
     wall_too_close,
 )
-from pipeline.phantom.render import InstanceInfo, instance_table
+from pipeline.phantom.render import instance_table
 from pipeline.phantom.simulator import SimulatorView
-from pipeline.rules.lesion_memory import LesionMemory
 from pipeline.rules.opening_shape import step_opening_shape
 from pipeline.rules.output_format import DecisionOutput, format_output
 from pipeline.rules.reasoning import reasoning_text
-from pipeline.rules.reconstruction import reconstruction_action
+from pipeline.rules.reconstruction import executed_state, reconstruction_command
+from pipeline.rules.report import present_classes
 from pipeline.rules.timeline import Timeline, navigation_state
 from pipeline.runtime.policy import Observation, PolicyDecision
-from pipeline.runtime.sim_backend import SimCamera
-from schemas.records import Hull, InstanceAnnotation
+from pipeline.runtime.sim_backend import SimCamera, ground_truth_hulls
 from schemas.vocab import EventType, LesionClass, MotionAction, NavigationState, RecoveryKind, Termination
 
-SOURCE = "phantom-groundtruth"
 _FUTURE = sys.maxsize  # the frame of an event that has not happened yet
 _OPEN_LUMEN = frozenset({NavigationState.EXPLORE_LUMEN, NavigationState.ALIGN_STENOSIS})
-
-
-def ground_truth_hulls(
-    instances: np.ndarray, table: tuple[InstanceInfo, ...], recording_id: str, frame_index: int
-) -> list[Hull]:
-    """The hulls an annotator's masks of this frame would give, sorted by annotation id."""
-    annotations = []
-    for info in table:
-        mask = instances == info.instance_id
-        polygon = mask_polygon(mask) if mask.any() else None
-        if polygon is not None:
-            annotations.append(
-                InstanceAnnotation(
-                    annotation_id=f"{recording_id}-{frame_index:06d}-{info.instance_id}",
-                    recording_id=recording_id,
-                    frame_index=frame_index,
-                    instance_class=info.instance_class,
-                    track_id=info.instance_id,
-                    polygon=polygon.tolist(),
-                    source=SOURCE,
-                )
-            )
-    return sorted(convex_hulls(annotations), key=lambda h: h.annotation_id)
 
 
 class ExpertPolicy:
@@ -89,7 +61,7 @@ class ExpertPolicy:
         self.events: dict[EventType, int] = {}
         self._recovery_until = -1  # last frame of the current withdrawal
         self._aligned = 0
-        self._memory = LesionMemory(self.params.labels.write_margin)
+        self._present: frozenset[LesionClass] = frozenset()
 
     def decide(self, observation: Observation) -> PolicyDecision:
         truth = self.camera.current
@@ -119,18 +91,29 @@ class ExpertPolicy:
         )
         if nav is NavigationState.ALIGN_STENOSIS:
             self._aligned = self._aligned + 1 if fl.action is MotionAction.FORWARD else 0
-        self._memory.observe(fl.areas)
+        self._present |= present_classes([fl.areas], labels.min_visible_px)
         output = DecisionOutput(
             reasoning=reasoning_text(
-                fl.seen, fl.target_source, fl.offset, nav, fl.safety, fl.action, width, height, labels.centre_fraction
+                fl.seen,
+                fl.target_source,
+                fl.offset,
+                nav,
+                fl.safety,
+                fl.action,
+                width,
+                height,
+                labels.centre_fraction,
+                labels.offset_quantum_px,
             ),
             navigation_state=nav,
             safety_constraint=fl.safety,
             opening_shape=step_opening_shape(self.anatomy.stenosis.shape, observation.geometry_available),
             motion_action=fl.action,
-            reconstruction_action=reconstruction_action(timeline, frame, frame + labels.stride),
+            reconstruction_action=reconstruction_command(
+                observation.reconstruction_state, executed_state(observation.reconstruction_state, nav)
+            ),
         )
-        return PolicyDecision(format_output(output), {c: float(c in self._memory.best) for c in LesionClass})
+        return PolicyDecision(format_output(output), {c: float(c in self._present) for c in LesionClass})
 
     def _advance(self, truth: SimulatorView, frame: int) -> None:
         """Log the event whose ground-truth milestone this frame reaches (at most one)."""

@@ -1,22 +1,22 @@
 """The asynchronous geometry worker of the closed loop (SPEC §4, Inference / robot trial).
 
-While the executed reconstruction state is ON (an *active interval*, opened by
-:meth:`GeometryWorker.begin_interval`), the loop offers every camera frame; the worker keeps
-every ``view_stride``-th frame of the interval, the latest ``views`` of them. At each
-decision the loop asks :meth:`~GeometryWorker.maybe_submit`: a request goes out only when the
-worker is idle and, after the interval's first request, at least ``min_decisions_between``
-decisions have passed since the previous one. The estimator (``pointmaps.backend``) runs the
-request in a background thread. :meth:`~GeometryWorker.poll` collects a finished request of
-the active interval; the maps of all such requests, by frame, are what
-:meth:`~GeometryWorker.clip` packs (:func:`pipeline.rules.point_map_pack.pack_point_maps`),
-as the training loader packs an episode's maps. Closing the interval (state OFF) or the
-episode (:meth:`~GeometryWorker.close`) cancels pending work; its result is never used.
+When and what to request, and when a request counts as complete, is the one geometry rule
+(:class:`pipeline.rules.geometry.GeometryClock`, ``labels.geometry``) that the labels, the
+training loader and open-loop evaluation also follow; this worker adds the images and the
+background thread. While the executed reconstruction state is ON (an *active interval*,
+opened by :meth:`GeometryWorker.begin_interval`), the loop offers every camera frame; the
+worker keeps the interval's views (every ``view_stride``-th frame, the latest ``views``). At
+each decision the loop asks :meth:`~GeometryWorker.maybe_submit`; the estimator
+(``pointmaps.backend``) runs a request in a background thread. :meth:`~GeometryWorker.poll`
+collects a finished request of the active interval; the maps of all such requests, by frame,
+are what :meth:`~GeometryWorker.clip` packs (:func:`pipeline.rules.point_map_pack.pack_point_maps`),
+as the training loader packs a decision's ``geometry_frames``. Closing the interval (state OFF)
+or the episode (:meth:`~GeometryWorker.close`) cancels pending work; its result is never used.
 
 When a request counts as complete: on hardware, when its thread has finished
 (``wait_decisions=None``). In simulation time is the frame count, not the wall clock, so a
-request made at decision k is complete at decision k + ``wait_decisions`` (the loop waits for
-it there): the trials are deterministic. The paper's DA3 job (3.6 s) always finishes within
-one VLA decision (25 s), so ``wait_decisions=1`` is what the robot sees.
+request made at decision k is complete at decision k + ``labels.geometry.wait_decisions`` (the
+loop waits for it there): the trials are deterministic.
 """
 
 from __future__ import annotations
@@ -30,22 +30,22 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.pointmaps import DepthEstimator, view_point_maps
+from pipeline.rules.geometry import GeometryClock, GeometryParams
 from pipeline.rules.point_map_pack import pack_point_maps
 from schemas.records import Intrinsics
+from schemas.vocab import ReconstructionState
+
+
+@dataclass(frozen=True)
+class _Pending:
+    future: Future[_Result | None]
+    cancel: threading.Event
 
 
 @dataclass(frozen=True)
 class _Result:
     maps: list[np.ndarray]  # (4, 112, 112) float16 per view, in frame order
     seconds: float  # the estimator's wall time for the request
-
-
-@dataclass
-class _Request:
-    step: int
-    frames: tuple[int, ...]
-    future: Future[_Result | None]
-    cancel: threading.Event
 
 
 class GeometryWorker:
@@ -55,91 +55,87 @@ class GeometryWorker:
         self,
         estimator: DepthEstimator,
         intrinsics: Intrinsics,
-        views: int,
-        view_stride: int,
-        min_decisions_between: int,
-        wait_decisions: int | None,
+        params: GeometryParams,
+        hardware_timing: bool = False,
         executor: Executor | None = None,
     ):
-        self.estimator, self.intrinsics = estimator, intrinsics
-        self.view_stride, self.min_decisions_between, self.wait_decisions = (
-            view_stride,
-            min_decisions_between,
-            wait_decisions,
-        )
+        self.estimator, self.intrinsics, self.hardware_timing = estimator, intrinsics, hardware_timing
+        self._clock = GeometryClock(params)
         self._executor = executor or ThreadPoolExecutor(max_workers=1, thread_name_prefix="geometry")
         self._own_executor = executor is None
-        self._views: deque[tuple[int, np.ndarray]] = deque(maxlen=views)
+        self._images: deque[tuple[int, np.ndarray]] = deque(maxlen=params.views)
         self._maps: dict[int, np.ndarray] = {}
-        self._start_frame: int | None = None  # None: no active interval
-        self._pending: _Request | None = None
-        self._last_submit: int | None = None
-        self.requests: list[tuple[int, tuple[int, ...]]] = []  # (step, frames) of every request made
+        self._pending: _Pending | None = None
         self.seconds: list[float] = []  # estimator time of every request used
 
     @property
+    def requests(self) -> list[tuple[int, tuple[int, ...]]]:
+        """(step, frames) of every request made."""
+        return [(r.step, r.frames) for r in self._clock.requests]
+
+    @property
     def active(self) -> bool:
-        return self._start_frame is not None
+        return self._clock.active
 
     @property
     def idle(self) -> bool:
-        return self._pending is None
+        return self._clock.pending is None
 
     def begin_interval(self, frame_index: int) -> None:
         """Reconstruction switched ON at this frame: a new active interval, empty."""
         self.end_interval()
-        self._start_frame = frame_index
+        self._clock.switch(frame_index, ReconstructionState.ON)
 
     def end_interval(self) -> None:
         """Reconstruction switched OFF: cancel pending work and forget the interval's maps."""
         self._cancel_pending()
-        self._start_frame = None
-        self._views.clear()
+        self._clock.switch(0, ReconstructionState.OFF)
+        self._images.clear()
         self._maps.clear()
-        self._last_submit = None
 
     def offer(self, frame_index: int, image: np.ndarray) -> None:
-        """A camera frame; kept as a view when it is on the interval's view stride."""
-        if self._start_frame is not None and (frame_index - self._start_frame) % self.view_stride == 0:
-            if not self._views or self._views[-1][0] < frame_index:
-                self._views.append((frame_index, image.copy()))
+        """A camera frame; kept when it is one of the interval's views."""
+        if frame_index in self._clock.views(frame_index)[-1:]:
+            if not self._images or self._images[-1][0] < frame_index:
+                self._images.append((frame_index, image.copy()))
 
-    def maybe_submit(self, step: int) -> bool:
+    def maybe_submit(self, step: int, frame_index: int) -> bool:
         """Request the latest views if the submission policy allows it at decision ``step``."""
-        if not self.active or not self.idle or not self._views:
+        images = dict(self._images)
+        if not images or not self.active or not self.idle:
             return False
-        if self._last_submit is not None and step - self._last_submit < self.min_decisions_between:
+        request = self._clock.maybe_submit(step, frame_index)
+        if request is None:
             return False
-        frames = tuple(f for f, _ in self._views)
-        images = [image for _, image in self._views]
         cancel = threading.Event()
-        future = self._executor.submit(self._estimate, images, cancel)
-        self._pending = _Request(step, frames, future, cancel)
-        self._last_submit = step
-        self.requests.append((step, frames))
+        future = self._executor.submit(self._estimate, [images[f] for f in request.frames], cancel)
+        self._pending = _Pending(future, cancel)
         return True
 
     def poll(self, step: int) -> None:
         """Take in the pending request if it is complete at decision ``step`` (see the module
         doc); an estimator error is raised here, in the loop's thread."""
-        request = self._pending
-        if request is None:
+        if self._pending is None:
             return
-        if self.wait_decisions is None:
-            if not request.future.done():
-                return
-        elif step < request.step + self.wait_decisions:
+        future = self._pending.future
+        request = self._clock.poll(step, future.done() if self.hardware_timing else None)
+        if request is None:
             return  # simulated time: not complete yet, however fast the thread was
-        result = request.future.result()  # never None: a cancelled request is no longer pending
         self._pending = None
+        result = future.result()  # never None: a cancelled request is no longer pending
         self._maps.update(zip(request.frames, result.maps))
         self.seconds.append(result.seconds)
 
+    @property
+    def available(self) -> tuple[int, ...]:
+        """The frames of the completed maps a decision now uses (the geometry rule); empty: none."""
+        return self._clock.available
+
     def clip(self) -> np.ndarray | None:
         """float32 (4, 16, 112, 112): the completed maps of the active interval, packed; None without any."""
-        if not self._maps:
+        if not self.available:
             return None
-        return pack_point_maps([self._maps[f] for f in sorted(self._maps)]).astype(np.float32)
+        return pack_point_maps([self._maps[f] for f in self.available]).astype(np.float32)
 
     def close(self) -> None:
         """Episode end: cancel pending work; the worker's own thread is released."""

@@ -227,7 +227,7 @@ def _decide(
             worker.offer(frame, image)
         else:
             worker.end_interval()
-    submitted = worker.maybe_submit(step)
+    submitted = worker.maybe_submit(step, frame)
     return DecisionRecord(
         step=step,
         frame_index=frame,

@@ -18,7 +18,7 @@ import hashlib
 
 import numpy as np
 
-from pipeline.config import Params
+from pipeline.config import LabelParams, Params
 from pipeline.rules.output_format import DecisionOutput, format_output
 from pipeline.rules.reasoning import reasoning_text
 from pipeline.runtime.policy import Observation, PolicyDecision
@@ -36,12 +36,23 @@ _MOTIONS = tuple(MotionAction)
 _NO_REPORT = {c: 0.0 for c in LesionClass}
 
 
-def _answer(observation: Observation, action: MotionAction, centre_fraction: float) -> PolicyDecision:
+def _answer(observation: Observation, action: MotionAction, labels: LabelParams) -> PolicyDecision:
     """The fixed six fields around ``action``, with report probabilities 0."""
     height, width = observation.image.shape[:2]
     state, safety = NavigationState.EXPLORE_LUMEN, SafetyConstraint.NONE
     output = DecisionOutput(
-        reasoning=reasoning_text((), TargetSource.TELEOP, None, state, safety, action, width, height, centre_fraction),
+        reasoning=reasoning_text(
+            (),
+            TargetSource.TELEOP,
+            None,
+            state,
+            safety,
+            action,
+            width,
+            height,
+            labels.centre_fraction,
+            labels.offset_quantum_px,
+        ),
         navigation_state=state,
         safety_constraint=safety,
         opening_shape=OpeningShape.NOT_OBSERVABLE,
@@ -58,14 +69,14 @@ class ForwardPolicy:
 
     def __init__(self, params: Params):
         self.max_decisions = params.runtime.max_decisions
-        self.centre_fraction = params.labels.centre_fraction
+        self.labels = params.labels
 
     def reset(self) -> None:
         """Nothing to forget."""
 
     def decide(self, observation: Observation) -> PolicyDecision:
         action = MotionAction.STOP if observation.step >= self.max_decisions else MotionAction.FORWARD
-        return _answer(observation, action, self.centre_fraction)
+        return _answer(observation, action, self.labels)
 
 
 def trial_seed(seed: int, trial_id: str) -> list[int]:
@@ -80,11 +91,11 @@ class RandomPolicy:
 
     def __init__(self, params: Params, trial_id: str):
         self.seed = trial_seed(params.robot_trial.seed, trial_id)
-        self.centre_fraction = params.labels.centre_fraction
+        self.labels = params.labels
         self.reset()
 
     def reset(self) -> None:
         self._rng = np.random.default_rng(self.seed)
 
     def decide(self, observation: Observation) -> PolicyDecision:
-        return _answer(observation, _MOTIONS[int(self._rng.integers(len(_MOTIONS)))], self.centre_fraction)
+        return _answer(observation, _MOTIONS[int(self._rng.integers(len(_MOTIONS)))], self.labels)

@@ -45,6 +45,7 @@ from pipeline.core.raw_layout import VIDEO
 from pipeline.core.split import check_leakage
 from pipeline.core.steering_stats import bin_range, steering_stats
 from pipeline.core.video import iter_video_frames
+from pipeline.rules import RULE_VERSION
 from pipeline.rules.point_map_pack import MAP_SHAPE, VIEWS
 from schemas.arrow import arrow_schema
 from schemas.atomic import atomic_path
@@ -298,8 +299,9 @@ Images: uint8 {info["features"]["image"]["shapes"]} in `frames/<recording_id>.np
 {_steering_card(stats["stride_decisions"])}
 ## Provenance
 
-Code version `{info["code_version"]}`, parameters hash `{info["params_hash"]}` (the dataset's
-sections of params.yaml, stored as `meta/params.json`), built by the DVC stage `assemble` (dvc.yaml / dvc.lock).
+Code version `{info["code_version"]}`, label rules `{info["rule_version"]}` (every decision row
+carries it), parameters hash `{info["params_hash"]}` (the dataset's sections of params.yaml,
+stored as `meta/params.json`), built by the DVC stage `assemble` (dvc.yaml / dvc.lock).
 Every label traces back through the tables: `recordings` and `manifest` (sha256 of each raw
 file), the command log `frames`, `proposals` (backend, model, checkpoint hash, prompt, score),
 the reviewed `instances` (tool, reviewer, time, status, IoU to the proposal), `hulls`,
@@ -379,6 +381,7 @@ def assemble(inputs: Inputs, out_dir: Path, params: Params, project: Path = Path
             "splits": split_ids,
             "params_hash": dataset_params_hash(params),
             "code_version": code_version(project),
+            "rule_version": RULE_VERSION,
         }
         info = json.loads(json.dumps(info))
         stats = _stats(decisions, episodes, params.labels.tau_a)

@@ -53,7 +53,9 @@ def _augment_job(job: _Job) -> tuple[AugmentVariant, list[Decision], Episode]:
     """Label one variant and, if asked, render its frames."""
     transform = job.transform
     decisions, episode = label_episode(
-        augmented_inputs(read_episode_inputs(job.metadata, job.hulls, job.review_dir, job.ingest_dir), transform),
+        augmented_inputs(
+            read_episode_inputs(job.metadata, job.hulls, job.review_dir, job.ingest_dir), transform, job.labels.tau_a
+        ),
         job.labels,
         transform.variant,
     )

@@ -1,8 +1,9 @@
 """``endocausal pointmaps``: point maps of the reconstruction-active frames (SPEC §3.16).
 
 For every original episode (augmented variants have no point maps, SPEC §3.15) the views
-are the frames from its first decision with reconstruction ON to its last one, inclusive,
-every ``pointmaps.frame_stride``-th; an episode with no ON decision has none. Each
+are the frames its decisions' geometry uses (``geometry_frames``, by the geometry rule of
+``labels.geometry``: :mod:`pipeline.core.pointmap_views`); an episode that never has geometry
+has none. Each
 recording's video is decoded once, streaming; the estimator named by ``pointmaps.backend``
 gives the maps (:func:`pipeline.pointmaps.view_point_maps`). Output, replacing ``out_dir`` in
 one rename::
@@ -50,7 +51,7 @@ def pointmaps(
 ) -> int:
     """Write every original episode's point maps and the index; returns the number of views."""
     recordings = {m.recording_id: m for m in read_records(Path(ingest_dir) / "recordings.parquet", RecordingMetadata)}
-    episodes = active_views(Path(decisions_table), pointmaps.frame_stride)
+    episodes = active_views(Path(decisions_table))
     missing = sorted({e.recording_id for e in episodes} - set(recordings))
     if missing:
         raise PointMapInputError(f"{decisions_table}: recordings not in {ingest_dir}: {', '.join(missing)}")

@@ -126,16 +126,8 @@ def _stenovla(checkpoint: Path, params: Params) -> Policy:
     return _LOADED[checkpoint]
 
 
-def _worker(params: Params, intrinsics: Intrinsics, wait_decisions: int | None) -> GeometryWorker:
-    g = params.runtime.geometry
-    return GeometryWorker(
-        load_estimator(params.pointmaps),
-        intrinsics,
-        g.views,
-        params.pointmaps.frame_stride,
-        g.min_decisions_between,
-        wait_decisions,
-    )
+def _worker(params: Params, intrinsics: Intrinsics, hardware_timing: bool) -> GeometryWorker:
+    return GeometryWorker(load_estimator(params.pointmaps), intrinsics, params.labels.geometry, hardware_timing)
 
 
 def _latency(result: EpisodeResult) -> dict[str, list[float]]:
@@ -167,9 +159,9 @@ def _sim_trial(trial: TrialSpec, policy: PolicySpec, params: Params, out_dir: Pa
     """Run and judge one simulated trial; write its log and video; return its summary."""
     spec = trial.phantom
     sim = phantom_simulator(spec, params, trial.motion_seed)
-    camera, actuator, start = SimCamera(sim), SimActuator(sim), sim.state
+    camera, actuator, start = SimCamera(sim, params.labels.stride), SimActuator(sim), sim.state
     c = sim.scene.camera
-    worker = _worker(params, Intrinsics(fx=c.fx, fy=c.fy, cx=c.cx, cy=c.cy), params.runtime.geometry.sim_wait_decisions)
+    worker = _worker(params, Intrinsics(fx=c.fx, fy=c.fy, cx=c.cx, cy=c.cy), hardware_timing=False)
     video = TrialVideo(out_dir / f"{trial.trial_id}.mp4", params.sample.fps, c.width, c.height)
     try:
         result = run_episode(
@@ -182,7 +174,7 @@ def _sim_trial(trial: TrialSpec, policy: PolicySpec, params: Params, out_dir: Pa
         )
     finally:
         video.close()
-    verdict = judge_trial(result, camera.truth, sim.anatomy, params.robot_trial.min_visible_px)
+    verdict = judge_trial(result, camera.truth, sim.anatomy, params.labels.min_visible_px)
     summary = {"trial_id": trial.trial_id, "set": trial.trial_set.value, "organ": spec.organ.value}
     log = {
         **summary,
@@ -238,7 +230,7 @@ def hardware_run(policy: PolicySpec, out_dir: Path, params: Params, dry_run: boo
     worker = camera = video = driver = None
     try:
         agent = load_policy(policy, None, params, "hardware")
-        worker = _worker(params, Intrinsics(fx=hw.fx, fy=hw.fy, cx=hw.cx, cy=hw.cy), None)
+        worker = _worker(params, Intrinsics(fx=hw.fx, fy=hw.fy, cx=hw.cx, cy=hw.cy), hardware_timing=True)
         camera = HardwareCamera(hw.camera, hw.width, hw.height, params.ingest.fps, hw.frame_timeout_s)
         video = TrialVideo(out_dir / "run.mp4", params.ingest.fps, hw.width, hw.height)
         driver = MotorDriver.open(hw, dry_run)

@@ -92,7 +92,9 @@ def _augmented_hulls(ds: DatasetDir, variant: AugmentVariant, frame: int) -> dic
     meta = _recording_metadata(ds, variant.recording_id)
     tables = ds.layout.tables_dir
     inputs = augmented_inputs(
-        read_episode_inputs(meta, ds.layout.table("hulls"), tables, tables), AugmentTransform.from_record(variant)
+        read_episode_inputs(meta, ds.layout.table("hulls"), tables, tables),
+        AugmentTransform.from_record(variant),
+        ds.params.labels.tau_a,
     )
     return {h.annotation_id: h for h in inputs.hulls if h.frame_index == frame}
 
@@ -150,14 +152,16 @@ def _events(ds: DatasetDir, d: SplitDecision) -> list[dict[str, Any]]:
 
 
 def _pointmaps(ds: DatasetDir, d: SplitDecision) -> dict[str, Any]:
-    views = [
-        v
-        for v in read_records(ds.layout.table("pointmap_index"), PointMapIndex, {"episode_id": d.episode_id})
-        if v.frame_index <= d.frame_index
-    ]
-    entry: dict[str, Any] = {"geometry_available": d.geometry_available, "views_available": len(views)}
+    """The views the decision's geometry uses (its ``geometry_frames``, by the geometry rule)."""
+    used = set(d.geometry_frames)
+    index = read_records(ds.layout.table("pointmap_index"), PointMapIndex, {"episode_id": d.episode_id})
+    views = [v for v in index if v.frame_index in used]
+    entry: dict[str, Any] = {"geometry_available": d.geometry_available, "views_used": len(views)}
     if not views:
-        entry["note"] = "no point maps (augmented variants and steps before reconstruction have none)"
+        entry["note"] = (
+            "no point maps: reconstruction was OFF before this decision, its first request had not "
+            "returned, or the episode is an augmented variant"
+        )
         return entry
     first = views[0]
     entry.update(
@@ -167,10 +171,10 @@ def _pointmaps(ds: DatasetDir, d: SplitDecision) -> dict[str, Any]:
             "checkpoint_sha256": first.checkpoint_sha256 or f"{_EMBEDDED} {first.estimator} estimator (no checkpoint)",
             "params_hash": first.params_hash,
             "file": pointmap_file(first.file),
+            "view_frames": [v.frame_index for v in views],
+            "packed_view_frames": [views[i].frame_index for i in sampled_indices(len(views))],
         }
     )
-    if d.geometry_available:
-        entry["packed_view_frames"] = [views[i].frame_index for i in sampled_indices(len(views))]
     return entry
 
 
