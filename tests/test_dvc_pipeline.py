@@ -84,11 +84,11 @@ def project(tmp_path_factory) -> Path:
     """The project copy at CI sizes: the full repro trains, evaluates and runs four policies'
     trials. One augmented variant per recording, one seen and one unseen trial per organ,
     shorter trials (an expert trial needs about 75 decisions), greedy decoding with the KV
-    cache (the same text) of at most 48 tokens (the smoke-trained model's text is not parsed
-    anyway), and one timed decision in the policy benchmark."""
+    cache (the same text; the budget stays train.decode.max_new_tokens, which every training
+    target must fit) and one timed decision in the policy benchmark."""
     project = copy_project(tmp_path_factory.mktemp("project"))
     train = yaml.safe_load((project / "params.yaml").read_text())["train"]
-    train["decode"].update(use_cache=True, max_new_tokens=48)
+    train["decode"]["use_cache"] = True
     train["latency"]["decisions"] = 1
     trials = {"trials_per_procedure": 1, "unseen_trials_per_procedure": 1}
     set_params(project, augment={"variants": 1}, runtime={"max_decisions": 100}, robot_trial=trials, train=train)
