@@ -122,10 +122,14 @@ class EndoCausalDataset(Dataset[dict[str, Any]]):
     def clip(self, decision: SplitDecision) -> np.ndarray:
         """The packed point maps of ``decision``'s ``geometry_frames`` (the geometry rule, SPEC
         §3.11): float32 (4, 16, 112, 112); zeros when geometry is unavailable."""
-        if not decision.geometry_frames:
-            return np.zeros((MAP_SHAPE[0], VIEWS, *MAP_SHAPE[1:]), np.float32)
-        views = [self.views[decision.episode_id, f] for f in decision.geometry_frames]
-        return pack_point_maps([self.view_map(v) for v in views]).astype(np.float32)
+        packed = self.packed(decision.episode_id, decision.geometry_frames)
+        return np.zeros((MAP_SHAPE[0], VIEWS, *MAP_SHAPE[1:]), np.float32) if packed is None else packed
+
+    def packed(self, episode_id: str, frames: Sequence[int]) -> np.ndarray | None:
+        """float32 (4, 16, 112, 112): the episode's stored maps of those of ``frames`` it has, packed;
+        None when it has none of them."""
+        views = [self.views[episode_id, f] for f in frames if (episode_id, f) in self.views]
+        return pack_point_maps([self.view_map(v) for v in views]).astype(np.float32) if views else None
 
     def __getitem__(self, index: int) -> dict[str, Any]:
         return self.samples([index])[0]

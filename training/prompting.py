@@ -146,18 +146,27 @@ def encode(
     return Encoded(inputs, lengths, labels, weights)
 
 
+def target_texts(d: Decision) -> list[str]:
+    """The decision's target texts as training can ask for them: with its opening shape and with
+    ``not observable`` (geometry dropout), once each when they are the same."""
+    return [
+        format_output(
+            DecisionOutput(
+                d.reasoning, d.navigation_state, d.safety_constraint, shape, d.motion_action, d.reconstruction_action
+            )
+        )
+        for shape in dict.fromkeys((d.opening_shape, OpeningShape.NOT_OBSERVABLE))
+    ]
+
+
 def check_token_budget(tokenizer: PreTrainedTokenizerBase, decisions: Iterable[Decision], max_new_tokens: int) -> int:
     """The longest target's token count (end-of-turn included); a ``TrainingError`` naming the
     episode and step of the first target longer than ``max_new_tokens``, which greedy decoding
-    (``train.decode.max_new_tokens``) could never finish. Each decision is checked with its
-    opening shape and with ``not observable`` (geometry dropout), the longer of the two."""
+    (``train.decode.max_new_tokens``) could never finish. Each of :func:`target_texts` is checked."""
     longest = 0
     for d in decisions:
-        for shape in dict.fromkeys((d.opening_shape, OpeningShape.NOT_OBSERVABLE)):
-            output = DecisionOutput(
-                d.reasoning, d.navigation_state, d.safety_constraint, shape, d.motion_action, d.reconstruction_action
-            )
-            count = len(tokenizer(format_output(output), add_special_tokens=False)["input_ids"]) + 1
+        for text in target_texts(d):
+            count = len(tokenizer(text, add_special_tokens=False)["input_ids"]) + 1
             if count > max_new_tokens:
                 raise TrainingError(
                     f"episode {d.episode_id}, step {d.step} (frame {d.frame_index}): the target is {count} tokens "

@@ -26,12 +26,11 @@ from transformers import (
 )
 from transformers.models.qwen2.tokenization_qwen2 import PRETOKENIZE_REGEX
 
-from pipeline.rules.output_format import DecisionOutput, format_output
 from schemas.atomic import atomic_path
-from schemas.vocab import OpeningShape, ReconstructionState
+from schemas.vocab import ReconstructionState
 from training.config import ArchitectureParams
 from training.dataset import EndoCausalDataset
-from training.prompting import prompt_text
+from training.prompting import prompt_text, target_texts
 
 PAD, IM_START, IM_END = "<|endoftext|>", "<|im_start|>", "<|im_end|>"
 SPECIAL_TOKENS = (
@@ -167,9 +166,5 @@ def dataset_corpus(dataset: EndoCausalDataset, history: int) -> list[str]:
     states = (None, *ReconstructionState)
     texts = [prompt_text(dataset.instruction, history, s, g) for s in states for g in (True, False)]
     for d in dataset.decisions:
-        for shape in dict.fromkeys((d.opening_shape, OpeningShape.NOT_OBSERVABLE)):
-            output = DecisionOutput(
-                d.reasoning, d.navigation_state, d.safety_constraint, shape, d.motion_action, d.reconstruction_action
-            )
-            texts.append(format_output(output))
+        texts += target_texts(d)
     return texts

@@ -24,7 +24,6 @@ import numpy as np
 
 from pipeline.rules.geometry import GeometryClock
 from pipeline.rules.output_format import ParsedOutput, parse_output
-from pipeline.rules.point_map_pack import pack_point_maps
 from pipeline.rules.reconstruction import executed_state
 from pipeline.rules.report import EpisodeReport
 from pipeline.runtime.policy import Observation, Policy
@@ -64,14 +63,6 @@ def episode_decisions(dataset: EndoCausalDataset) -> Iterator[tuple[str, list[Sp
         yield episode_id, sorted(by_episode[episode_id], key=lambda d: d.frame_index)
 
 
-def _clip(dataset: EndoCausalDataset, episode_id: str, frames: Sequence[int]) -> np.ndarray | None:
-    """The packed precomputed maps of ``frames`` that the episode has, or None when it has none."""
-    views = [dataset.views[episode_id, f] for f in frames if (episode_id, f) in dataset.views]
-    if not views:
-        return None
-    return pack_point_maps([dataset.view_map(v) for v in views]).astype(np.float32)
-
-
 def evaluate_episode(
     policy: Policy, dataset: EndoCausalDataset, episode_id: str, decisions: Sequence[SplitDecision]
 ) -> OpenLoopEpisode:
@@ -85,7 +76,7 @@ def evaluate_episode(
     for d in decisions:
         image = dataset.frame(d, d.frame_index)
         clock.poll(d.step)
-        clip = _clip(dataset, episode_id, clock.available)
+        clip = dataset.packed(episode_id, clock.available)
         observation = Observation(
             step=d.step,
             frame_index=d.frame_index,
