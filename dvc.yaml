@@ -617,6 +617,7 @@ stages:
         - schemas/vocab.py
         - training/checkpoint.py
         - training/config.py
+        - training/constrained.py
         - training/dataset.py
         - training/device.py
         - training/errors.py
@@ -798,6 +799,7 @@ stages:
         - training/checkpoint.py
         - training/chunks.py
         - training/config.py
+        - training/constrained.py
         - training/dataset.py
         - training/device.py
         - training/errors.py
@@ -869,6 +871,7 @@ stages:
       - schemas/vocab.py
       - training/checkpoint.py
       - training/config.py
+      - training/constrained.py
       - training/dataset.py
       - training/device.py
       - training/errors.py
@@ -936,6 +939,7 @@ stages:
       - schemas/vocab.py
       - training/checkpoint.py
       - training/config.py
+      - training/constrained.py
       - training/dataset.py
       - training/device.py
       - training/errors.py

@@ -308,6 +308,8 @@ train:                    # StenoVLA-3D (SPEC §4 Training; training/): endocaus
   decode:
     max_new_tokens: 192   # greedy
     use_cache: false      # the paper decodes with the KV cache disabled
+    constrained: true     # only well-formed outputs: the six tags in order, closed vocabularies, within the budget
+                          # (training/constrained.py, lm-format-enforcer); false: free greedy decoding as the paper
   latency:                # endocausal bench policy
     decisions: 3          # timed decisions per setting, after one warm-up
     full_size_image_size: [256, 320]

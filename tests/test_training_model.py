@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from pipeline.config import Params, load_params
-from pipeline.rules.output_format import FIELDS
+from pipeline.rules.output_format import FIELDS, parse_output
 from pipeline.runtime.policy import Observation
 from schemas.vocab import LesionClass, ReconstructionState
 from tests.tiny_vla import INSTRUCTION, build_tiny_vla, episode_chunks, synthetic_episode, tiny_params
@@ -205,3 +205,17 @@ def test_seeded_training_steps_are_deterministic(tmp_path):
             state = state.detach()
         runs.append([p.detach().clone() for p in lora + other])
     assert all(torch.equal(a, b) for a, b in zip(*runs))
+
+
+@pytest.mark.parametrize("use_cache", [False, True])
+def test_constrained_decoding_answers_well_formed_with_random_weights(built, use_cache):
+    """The untrained tiny model, greedy through generate() with and without the KV cache:
+    free decoding gives no valid answer, constrained decoding a valid one within the budget."""
+    _, model = built
+    free = StenoVLAPolicy(model, DecodeParams(max_new_tokens=192, constrained=False)).decide(_observation(1, False))
+    assert not parse_output(free.text).valid
+    policy = StenoVLAPolicy(model, DecodeParams(max_new_tokens=192, use_cache=use_cache))
+    for k in (1, 2):
+        parsed = parse_output(policy.decide(_observation(k, k > 1)).text)
+        assert parsed.valid, parsed.problems
+        assert policy.last_new_tokens <= 192

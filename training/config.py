@@ -108,6 +108,9 @@ class StageParams(Section):
 class DecodeParams(Section):
     max_new_tokens: int = Field(192, ge=1)
     use_cache: bool = Field(False, description="KV cache (the paper decodes without)")
+    constrained: bool = Field(
+        True, description="only well-formed six-field outputs within max_new_tokens (false: the paper's free decoding)"
+    )
 
 
 class LatencyParams(Section):

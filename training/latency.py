@@ -2,7 +2,8 @@
 
 A decision is the whole ``StenoVLAPolicy.decide``: prompt pass, memory and report update,
 and greedy decoding. Decoding is forced to ``max_new_tokens`` so that trained and random
-weights are timed on the same worst-case length. ``full_size_policy`` builds the 2B
+weights are timed on the same worst-case length (free decoding: a forced length is not
+constrained to the format). ``full_size_policy`` builds the 2B
 architecture (``train.full_size``) with random weights, e.g. in bf16 on a GPU.
 """
 

@@ -23,10 +23,19 @@ import torch.nn.functional as F
 from peft import LoraConfig, PeftModel, get_peft_model
 from pydantic import BaseModel, ConfigDict
 from torch import Tensor, nn
-from transformers import AutoProcessor, ProcessorMixin, Qwen3VLForConditionalGeneration
+from transformers import AutoProcessor, LogitsProcessorList, ProcessorMixin, Qwen3VLForConditionalGeneration
 
 from schemas.vocab import OPENING_SHAPE_CLASSES
-from training.config import AblationParams, BackboneParams, HeadParams, LoraParams, PointMapEncoderParams, PromptParams
+from training.config import (
+    AblationParams,
+    BackboneParams,
+    DecodeParams,
+    HeadParams,
+    LoraParams,
+    PointMapEncoderParams,
+    PromptParams,
+)
+from training.constrained import SixFieldConstraint, tokenizer_data
 from training.device import DTYPES
 from training.fusion import GeometryFusion
 from training.memory import LesionMemory, ReportNet
@@ -75,6 +84,7 @@ class StenoVLA3D(nn.Module):
         )
         self.report = ReportNet(spec.heads.memory_dim, spec.heads.report_hidden)
         self.shape = nn.Linear(spec.pointmap.embed_dim, len(OPENING_SHAPE_CLASSES)) if geometry else None
+        self._constraint_data = None  # the tokenizer's prefix tree for constrained decoding, built on first use
 
     @classmethod
     def wrap(
@@ -165,26 +175,32 @@ class StenoVLA3D(nn.Module):
         return (nll * weights).sum(1) / weights.sum(1).clamp_min(1e-9)
 
     @torch.no_grad()
-    def generate(
-        self, encoded: Encoded, residual: Tensor, max_new_tokens: int, use_cache: bool, min_new_tokens: int = 0
-    ) -> Tensor:
-        """Greedy new token ids (B, <= max_new_tokens) with the residual added before the LM head."""
+    def generate(self, encoded: Encoded, residual: Tensor, decode: DecodeParams, min_new_tokens: int = 0) -> Tensor:
+        """Greedy new token ids (B, <= max_new_tokens) with the residual added before the LM head;
+        ``decode.constrained``: only well-formed outputs (training/constrained.py). A forced
+        length (``min_new_tokens`` > 0, for timing) decodes unconstrained."""
         head = self.causal_lm.lm_head
 
         def condition(module: nn.Module, args: tuple[Tensor, ...]) -> tuple[Tensor, ...]:
             return (args[0] + residual[:, None].to(args[0].dtype), *args[1:])
 
         tokenizer = self.processor.tokenizer
+        processors = LogitsProcessorList()
+        if decode.constrained and not min_new_tokens:
+            if self._constraint_data is None:
+                self._constraint_data = tokenizer_data(tokenizer)
+            processors.append(SixFieldConstraint(tokenizer, self._constraint_data, decode.max_new_tokens))
         handle = head.register_forward_pre_hook(condition)
         try:
             out = self.backbone.generate(
                 **encoded.inputs,
-                max_new_tokens=max_new_tokens,
+                max_new_tokens=decode.max_new_tokens,
                 min_new_tokens=min_new_tokens,
                 do_sample=False,
-                use_cache=use_cache,
+                use_cache=decode.use_cache,
                 eos_token_id=tokenizer.eos_token_id,
                 pad_token_id=tokenizer.pad_token_id,
+                logits_processor=processors,
             )
         finally:
             handle.remove()

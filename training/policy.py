@@ -81,9 +81,7 @@ class StenoVLAPolicy:
         probabilities = torch.sigmoid(self.model.report(self.state))[0].tolist()
         shape = self.model.shape
         self.last_opening_shape_logits = shape(z_g)[0] if shape is not None and bool(available) else None
-        ids = self.model.generate(
-            encoded, out.residual, self.decode.max_new_tokens, self.decode.use_cache, self.min_new_tokens
-        )
+        ids = self.model.generate(encoded, out.residual, self.decode, self.min_new_tokens)
         self.last_new_tokens = ids.shape[1]
         text = self.model.processor.tokenizer.decode(ids[0], skip_special_tokens=True)
         return PolicyDecision(text=text, report_probabilities=dict(zip(LESIONS, probabilities)))

@@ -3,7 +3,9 @@
 ``format_output`` writes the training target and the expert policy's answer; ``parse_output``
 reads any generated string back and never raises: a missing, repeated, out-of-order or
 out-of-vocabulary field is reported in ``problems`` and left ``None``, so the evaluation
-counts it as wrong and the runtime can fall back safely.
+counts it as wrong and the runtime can fall back safely. ``output_pattern`` and
+``shortest_completion`` give the same format as a grammar, for constrained decoding
+(training/constrained.py).
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ _VOCAB: dict[str, type[StrEnum]] = {
     "motion_action": MotionAction,
     "reconstruction_action": ReconstructionAction,
 }
+REASONING_CHARS = "[ -;=-~]"  # printable ASCII but '<' (which would open a tag): all that reasoning_text writes
 _TAG = re.compile(r"<(?P<name>[a-z_]+)>(?P<value>.*?)</(?P=name)>", re.DOTALL)
 
 
@@ -97,6 +100,67 @@ def parse_output(text: str) -> ParsedOutput:
     if order != [name for name in FIELDS if name in found]:
         problems.append(f"tags out of order: {order}")
     return ParsedOutput(text=text, problems=tuple(problems), **values)  # type: ignore[arg-type]
+
+
+def output_pieces() -> list[str | tuple[str, ...] | None]:
+    """The format as a sequence: fixed text (str), the free reasoning (None), and each closed
+    vocabulary (a tuple of its values), in the order ``format_output`` writes them."""
+    pieces: list[str | tuple[str, ...] | None] = []
+    for i, name in enumerate(FIELDS):
+        pieces.append(("\n" if i else "") + f"<{name}>")
+        pieces.append(None if name == "reasoning" else tuple(v.value for v in _VOCAB[name]))
+        pieces.append(f"</{name}>")
+    return pieces
+
+
+def output_pattern() -> str:
+    """A regular expression whose language is exactly the well-formed outputs."""
+    parts = []
+    for piece in output_pieces():
+        if piece is None:
+            parts.append(f"{REASONING_CHARS}*")
+        elif isinstance(piece, tuple):
+            parts.append("(" + "|".join(re.escape(v) for v in piece) + ")")
+        else:
+            parts.append(re.escape(piece).replace("\\\n", r"\n"))
+    return "".join(parts)
+
+
+def shortest_completion(prefix: str) -> str | None:
+    """The shortest text that makes ``prefix`` a well-formed output (each open choice closed by
+    its shortest value consistent with the prefix, the reasoning closed where it stands), or
+    ``None`` when ``prefix`` starts no well-formed output."""
+    completion, rest = [], prefix
+    for piece in output_pieces():
+        if piece is None:
+            end = rest.find("<")
+            free, rest = (rest, "") if end < 0 else (rest[:end], rest[end:])
+            if re.fullmatch(f"{REASONING_CHARS}*", free) is None:
+                return None
+        elif isinstance(piece, tuple):
+            if rest:
+                whole = [v for v in piece if rest.startswith(v)]
+                started = [v for v in piece if v.startswith(rest)]
+                if whole and not (started and len(rest) < max(map(len, started))):
+                    rest = rest[len(max(whole, key=len)) :]
+                    continue
+                if not started:
+                    return None
+                completion.append(min(started, key=len)[len(rest) :])
+                rest = ""
+            else:
+                completion.append(min(piece, key=len))
+        elif rest:
+            if piece.startswith(rest):
+                completion.append(piece[len(rest) :])
+                rest = ""
+            elif rest.startswith(piece):
+                rest = rest[len(piece) :]
+            else:
+                return None
+        else:
+            completion.append(piece)
+    return None if rest else "".join(completion)
 
 
 def normalised(text: str) -> str:
