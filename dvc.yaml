@@ -683,6 +683,7 @@ stages:
       - training/errors.py
       - training/frames.py
       - training/prompting.py
+      - training/recipe.py
       - training/tiny_backbone.py
     params:
       - train.seed
@@ -758,12 +759,12 @@ stages:
         stage: 1
         init_option: --pointmap
         init: models/pointmap_encoder
-        desc: "StenoVLA-3D stage 1 (SPEC 4): frozen backbone + LoRA, frozen f_psi, fusion, memory and heads; the five losses on stride-4 samples, 3 epochs"
+        desc: "StenoVLA-3D stage 1 (SPEC 4): the backbone by train.recipe (paper: frozen + LoRA; scratch: every weight), frozen f_psi, fusion, memory and heads; the five losses on stride-4 samples"
       stage2:
         stage: 2
         init_option: --init
         init: models/stage1
-        desc: "StenoVLA-3D stage 2 from stage 1: plus transition samples and the previous target controller state, token weights motion 3 / activate-deactivate 20 / no_change 1, 1 epoch"
+        desc: "StenoVLA-3D stage 2 from stage 1: plus transition samples and the previous target controller state, token weights motion 3 / activate-deactivate 20 / no_change 1"
     do:
       desc: ${item.desc}
       cmd: endocausal train --stage ${item.stage} --params params.yaml --data data/endocausal ${item.init_option} ${item.init} --out models/${key} --metrics metrics/train_${key}
@@ -809,6 +810,7 @@ stages:
         - training/model.py
         - training/pointmap_encoder.py
         - training/prompting.py
+        - training/recipe.py
         - training/train.py
       params:  # stage 2 reads its architecture from stage 1's checkpoint: the stage-1 keys re-run it through models/stage1
         - train.seed
@@ -819,6 +821,8 @@ stages:
         - train.heads
         - train.loss
         - train.geometry_dropout
+        - train.recipe
+        - train.recipes
         - train.optimizer
         - train.chunk_length
         - train.loader_workers

@@ -288,20 +288,37 @@ train:                    # StenoVLA-3D (SPEC §4 Training; training/): endocaus
     shape: 0.1
     review: 0.5           # needs-review samples in the LM, lesion and write losses
   geometry_dropout: 0.5   # geometry omitted (v_g = 0, o_k target `not observable`) with this probability
-  optimizer:              # AdamW
-    lr_lora: 5.0e-6
-    lr_other: 5.0e-5      # phi, gate, F_proj, GRU, lesion memory and heads, report network, shape head
+  recipe: auto            # how the backbone learns (training/recipe.py): auto = scratch for the random backbone
+                          # build_backbone makes (its note endocausal_backbone.json), paper for any other checkpoint
+  recipes:                # the new modules, losses, memory and two stages are the same in both
+    paper:                # SPEC 4: a pretrained backbone, frozen, with rank-16 LoRA
+      backbone_trainable: false
+      lr_backbone: 0.0
+      lr_lora: 5.0e-6
+      lr_other: 5.0e-5    # phi, gate, F_proj, GRU, lesion memory and heads, report network, shape head
+      warmup_steps: 0
+      schedule: constant
+      stage1_epochs: 3
+      stage2_epochs: 1
+    scratch:              # a randomly initialised backbone: every weight trained (README "A policy that learns": the sweep)
+      backbone_trainable: true
+      lr_backbone: 1.0e-3
+      lr_lora: 1.0e-3
+      lr_other: 1.0e-3
+      warmup_steps: 20    # linear warm-up, then the schedule to the stage's last step
+      schedule: cosine
+      stage1_epochs: 3
+      stage2_epochs: 1
+  optimizer:              # AdamW, in every recipe
     weight_decay: 0.01
     grad_clip: 1.0        # global norm over all trainable parameters
   chunk_length: 16        # consecutive decisions of one episode per step; memory is detached between chunks
   loader_workers: 1       # DataLoader processes rendering chunks (0: in the training process)
   stage1:
-    epochs: 3
     transitions: false    # stride-4 samples only
     controller_state: false
     token_weights: {motion: 1.0, activate: 1.0, no_change: 1.0}
   stage2:                 # continues from stage 1
-    epochs: 1
     transitions: true     # plus the off-stride reconstruction-transition samples
     controller_state: true   # the prompt carries the previous target controller state s^r_{k-1}
     token_weights: {motion: 3.0, activate: 20.0, no_change: 1.0}

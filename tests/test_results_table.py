@@ -26,7 +26,7 @@ def _metrics(policy: str, semantic: float | None, esophag: float, colon: float, 
 def test_rows_follow_the_paper_row_in_the_given_order(tmp_path):
     paths = []
     policies = (
-        _metrics("stenovla3d", 10.0, 50.0, 0.0),
+        _metrics("stenovla3d", 10.0, 50.0, 0.0) | {"recipe": "scratch"},
         _metrics("expert", None, 100.0, 100.0, unseen=50.0),
         _metrics("forward", None, 0.0, 0.0),
         _metrics("random", None, 0.0, 0.0, unseen=None),
@@ -39,7 +39,9 @@ def test_rows_follow_the_paper_row_in_the_given_order(tmp_path):
     lines = table.splitlines()
     assert lines[0].startswith("| Method | Semantic | Action | Esophag. | Colon. | Avg. |")
     assert f"| {PAPER_ROW['semantic']:.1f} | {PAPER_ROW['action']:.1f} |" in lines[2]
-    stenovla = "| stenovla3d (simulated phantom) | 10.0 | 10.0 | 50.0 | 0.0 | 17.5 | 2 | decision 0.500 s"
+    stenovla = (
+        "| stenovla3d, scratch recipe (simulated phantom) | 10.0 | 10.0 | 50.0 | 0.0 | 17.5 | 2 | decision 0.500 s"
+    )
     assert lines[3].startswith(stenovla)
     assert lines[4].startswith("| expert (simulated phantom) | -- | -- | 100.0 | 100.0 | 100.0 | 2 |")
     assert lines[5].startswith("| forward (simulated phantom) | -- | -- | 0.0 | 0.0 | 0.0 | 2 |")

@@ -108,7 +108,7 @@ def test_without_temporal_memory_h_stays_zero_and_there_is_no_gru(full):
     assert set(losses[0]) == {"lm", "lesion", "write", "shape", "total"} and "report" in losses[-1]
     assert torch.equal(state.h, torch.zeros_like(state.h))
     assert state.presence.abs().sum() > 0, "the slots still update, from [e; 0]"
-    _, other = model.parameter_groups()
+    other = model.parameter_groups()["other"]
     assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in other if p.ndim > 1), "the last chunk's"
     policy = StenoVLAPolicy(model, DECODE, min_new_tokens=6)
     policy.decide(observation(1, False))

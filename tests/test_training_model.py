@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -13,13 +14,13 @@ from pipeline.rules.output_format import FIELDS, parse_output
 from pipeline.runtime.policy import Observation
 from schemas.vocab import LesionClass, ReconstructionState
 from tests.tiny_vla import INSTRUCTION, build_tiny_vla, episode_chunks, synthetic_episode, tiny_params
-from training.checkpoint import load_checkpoint, save_checkpoint
+from training.checkpoint import BACKBONE, load_checkpoint, save_checkpoint
 from training.config import DecodeParams
 from training.latency import bench_policy
 from training.memory import MemoryState
 from training.policy import StenoVLAPolicy
 from training.prompting import IGNORE
-from training.train import chunk_losses
+from training.train import chunk_losses, optimiser_and_schedule
 
 EPISODES = [synthetic_episode("ep-a", 6, seed=1), synthetic_episode("ep-b", 6, seed=2, geometry_from=3)]
 POS_WEIGHT = torch.tensor([5.0, 1.0, 5.0])
@@ -75,8 +76,10 @@ def test_only_lora_and_new_modules_get_gradients(built):
     losses, _ = chunk_losses(model, chunk, MemoryState.zeros(1, 512), params.loss, POS_WEIGHT)
     assert set(losses) == {"lm", "lesion", "write", "shape", "report", "total"}
     losses["total"].backward()
-    lora, other = model.parameter_groups()
+    groups = model.parameter_groups()
+    lora, other = groups["lora"], groups["other"]
     trainable = {id(p) for p in lora + other}
+    assert not groups["backbone"], "the paper recipe: the backbone's own weights stay frozen"
     assert lora and all(p.requires_grad for p in lora + other)
     for name, p in model.named_parameters():
         if id(p) in trainable:
@@ -90,31 +93,66 @@ def test_only_lora_and_new_modules_get_gradients(built):
     model.zero_grad()
 
 
-def test_a_few_steps_on_two_episodes_lower_every_loss(tmp_path):
-    params = tiny_params()
-    model = build_tiny_vla(tmp_path, params, EPISODES)
-    chunks = [episode_chunks(model, params, episode, 3) for episode in EPISODES]
-    lora, other = model.parameter_groups()
-    optimiser = torch.optim.AdamW([{"params": lora, "lr": 3e-3}, {"params": other, "lr": 1e-3}], weight_decay=0.01)
-    model.eval()
-    with torch.no_grad():
-        before = [_episode_losses(model, params, c) for c in chunks]
+def _train(model, params, chunks, recipe, epochs) -> None:
+    optimiser, schedule = optimiser_and_schedule(model.parameter_groups(), recipe, 0.01, epochs * sum(map(len, chunks)))
+    trained = [p for group in model.parameter_groups().values() for p in group]
     model.train()
-    for _ in range(8):
+    for _ in range(epochs):
         for episode in chunks:
             state = MemoryState.zeros(1, 512)
             for chunk in episode:
                 losses, state = chunk_losses(model, chunk, state, params.loss, POS_WEIGHT)
                 optimiser.zero_grad()
                 losses["total"].backward()
-                torch.nn.utils.clip_grad_norm_([*lora, *other], params.optimizer.grad_clip)
+                torch.nn.utils.clip_grad_norm_(trained, params.optimizer.grad_clip)
                 optimiser.step()
+                schedule.step()
                 state = state.detach()
     model.eval()
+
+
+def _all_losses(model, params, chunks) -> list[dict[str, float]]:
+    model.eval()
     with torch.no_grad():
-        after = [_episode_losses(model, params, c) for c in chunks]
+        return [_episode_losses(model, params, c) for c in chunks]
+
+
+def test_a_few_steps_on_two_episodes_lower_every_loss(tmp_path):
+    """The paper's recipe (LoRA on the frozen backbone) at raised rates: every loss goes down."""
+    params = tiny_params()
+    model = build_tiny_vla(tmp_path, params, EPISODES)
+    chunks = [episode_chunks(model, params, episode, 3) for episode in EPISODES]
+    recipe = params.recipes.paper.model_copy(update={"lr_lora": 3e-3, "lr_other": 1e-3})
+    before = _all_losses(model, params, chunks)
+    _train(model, params, chunks, recipe, 8)
+    after = _all_losses(model, params, chunks)
     for name in ("lm", "lesion", "write", "report", "shape", "total"):
         assert sum(a[name] for a in after) < sum(b[name] for b in before), name
+
+
+def test_the_scratch_recipe_overfits_two_episodes_and_its_checkpoint_holds_the_backbone(tmp_path):
+    """Every weight of the random tiny backbone trained by the scratch recipe: the LM loss falls
+    from ln(vocab) (a uniform guess) to a fraction of it; the checkpoint restores the trained backbone."""
+    params = tiny_params()
+    model = build_tiny_vla(tmp_path, params, EPISODES, backbone_trained=True)
+    assert model.parameter_groups()["backbone"], "the backbone's own weights are trainable"
+    chunks = [episode_chunks(model, params, episode, 3) for episode in EPISODES]
+    uniform = math.log(model.causal_lm.config.text_config.vocab_size)
+    before = _all_losses(model, params, chunks)
+    rate = 1e-2  # the sample's 1e-3 over hundreds of steps; here 32 steps
+    recipe = params.recipes.scratch.model_copy(
+        update={"warmup_steps": 4, "lr_backbone": rate, "lr_lora": rate, "lr_other": rate}
+    )
+    _train(model, params, chunks, recipe, 8)
+    after = _all_losses(model, params, chunks)
+    lm_before, lm_after = (sum(e["lm"] for e in losses) / len(losses) for losses in (before, after))
+    print(f"\nLM loss {lm_before:.3f} -> {lm_after:.3f} (ln vocab = {uniform:.3f})")
+    assert lm_before > 0.8 * uniform and lm_after < 0.35 * uniform
+    save_checkpoint(model, tmp_path / "ckpt", {"stage": 1})
+    assert (tmp_path / "ckpt" / BACKBONE).is_file()
+    loaded = load_checkpoint(tmp_path / "ckpt")
+    assert loaded.spec.recipe == "scratch" and loaded.spec.backbone_trained
+    assert _all_losses(loaded, params, chunks) == after
 
 
 def _observation(step: int, geometry: bool) -> Observation:
@@ -129,7 +167,7 @@ def _observation(step: int, geometry: bool) -> Observation:
 def test_checkpoint_round_trip_gives_identical_outputs(built, tmp_path):
     params, model = built
     with torch.no_grad():
-        for p in model.parameter_groups()[0]:
+        for p in model.parameter_groups()["lora"]:
             p.add_(torch.randn_like(p) * 0.05)  # non-zero LoRA B, so the adapter matters
     save_checkpoint(model, tmp_path / "ckpt", {"stage": 1})
     loaded = load_checkpoint(tmp_path / "ckpt")
@@ -194,8 +232,8 @@ def test_seeded_training_steps_are_deterministic(tmp_path):
     for name in ("a", "b"):
         torch.manual_seed(params.seed)
         model = build_tiny_vla(tmp_path / name, params, EPISODES).train()
-        lora, other = model.parameter_groups()
-        optimiser = torch.optim.AdamW([{"params": lora, "lr": 1e-3}, {"params": other, "lr": 1e-3}])
+        groups = model.parameter_groups()
+        optimiser = torch.optim.AdamW([{"params": groups["lora"], "lr": 1e-3}, {"params": groups["other"], "lr": 1e-3}])
         state = MemoryState.zeros(1, 512)
         for chunk in episode_chunks(model, params, EPISODES[1], 3):
             losses, state = chunk_losses(model, chunk, state, params.loss, POS_WEIGHT)
@@ -203,7 +241,7 @@ def test_seeded_training_steps_are_deterministic(tmp_path):
             losses["total"].backward()
             optimiser.step()
             state = state.detach()
-        runs.append([p.detach().clone() for p in lora + other])
+        runs.append([p.detach().clone() for p in groups["lora"] + groups["other"]])
     assert all(torch.equal(a, b) for a, b in zip(*runs))
 
 

@@ -94,8 +94,11 @@ def corpus(episodes: list[list[dict[str, Any]]]) -> list[str]:
     return texts
 
 
-def build_tiny_vla(directory: Path, params: TrainParams, episodes: list[list[dict[str, Any]]]) -> StenoVLA3D:
-    """The tiny backbone built into ``directory`` by the pipeline's builder, LoRA, a seeded f_psi and new heads."""
+def build_tiny_vla(
+    directory: Path, params: TrainParams, episodes: list[list[dict[str, Any]]], backbone_trained: bool = False
+) -> StenoVLA3D:
+    """The tiny backbone built into ``directory`` by the pipeline's builder, LoRA, a seeded f_psi and
+    new heads; ``backbone_trained``: the scratch recipe's model (every backbone weight trainable)."""
     backbone = build_tiny_backbone(directory / "backbone", corpus(episodes), params.tiny, params.seed)
     torch.manual_seed(params.seed)
     encoder = PointMapEncoder(params.pointmap)
@@ -107,6 +110,8 @@ def build_tiny_vla(directory: Path, params: TrainParams, episodes: list[list[dic
         heads=params.heads,
         controller_state=True,
         ablation=params.ablation,
+        recipe="scratch" if backbone_trained else "paper",
+        backbone_trained=backbone_trained,
     )
     return StenoVLA3D.build(spec, encoder)
 

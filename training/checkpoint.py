@@ -6,7 +6,10 @@ Layout of a checkpoint directory:
   modules.safetensors          phi and gate, F_proj, GRU, lesion memory, report network, shape head
                                (those the ablation keeps)
   pointmap_encoder.safetensors f_psi (frozen, copied from the pretraining stage)
-The backbone itself is not copied: ``config.json`` names its directory.
+  backbone.safetensors         the backbone's trained weights, only when the recipe trains them
+                               (``spec.backbone_trained``, the scratch recipe)
+A frozen backbone is not copied: ``config.json`` names its directory, which also gives the
+architecture, tokenizer and processor of a trained one.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from training.model import ModelSpec, StenoVLA3D
 from training.pointmap_encoder import PointMapEncoder
 
 CONFIG, ADAPTER, MODULES, ENCODER = "config.json", "lora", "modules.safetensors", "pointmap_encoder.safetensors"
+BACKBONE = "backbone.safetensors"
 
 
 def save_checkpoint(model: StenoVLA3D, directory: Path, notes: dict[str, Any] | None = None) -> Path:
@@ -38,6 +42,8 @@ def save_checkpoint(model: StenoVLA3D, directory: Path, notes: dict[str, Any] | 
         model.backbone.save_pretrained(tmp / ADAPTER)
         save_file(modules, tmp / MODULES)
         save_file({k: v.cpu().contiguous() for k, v in model.encoder.state_dict().items()}, tmp / ENCODER)
+        if model.spec.backbone_trained:
+            save_file(model.backbone_weights(), tmp / BACKBONE)
         (tmp / CONFIG).write_text(json.dumps(config, indent=2) + "\n")
     return directory
 
@@ -53,7 +59,8 @@ def load_checkpoint(
     spec = spec or read_spec(directory)
     encoder = PointMapEncoder(spec.pointmap)
     encoder.load_state_dict(load_file(directory / ENCODER))
-    model = StenoVLA3D.build(spec, encoder, adapter=directory / ADAPTER, trainable=trainable)
+    weights = load_file(directory / BACKBONE) if spec.backbone_trained else None
+    model = StenoVLA3D.build(spec, encoder, adapter=directory / ADAPTER, trainable=trainable, weights=weights)
     state = load_file(directory / MODULES)
     for name, module in model.new_modules().items():
         prefix = f"{name}."

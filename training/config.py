@@ -86,10 +86,47 @@ class LossWeightParams(Section):
 
 
 class OptimizerParams(Section):
-    lr_lora: float = Field(5e-6, gt=0)
-    lr_other: float = Field(5e-5, gt=0)
+    """AdamW, the same in every recipe."""
+
     weight_decay: float = Field(0.01, ge=0)
     grad_clip: float = Field(1.0, gt=0)
+
+
+class RecipeParams(Section):
+    """How the backbone learns, per recipe; the new modules, losses, memory and two stages are
+    the same in every recipe. The learning rate warms up linearly over ``warmup_steps``, then
+    follows ``schedule`` to the stage's last step."""
+
+    backbone_trainable: bool = Field(description="every backbone weight trained (random init) or frozen (LoRA only)")
+    lr_backbone: float = Field(ge=0, description="the backbone's own weights (used when backbone_trainable)")
+    lr_lora: float = Field(gt=0)
+    lr_other: float = Field(gt=0, description="phi, gate, F_proj, GRU, lesion memory and heads, report, shape head")
+    warmup_steps: int = Field(0, ge=0)
+    schedule: Literal["constant", "cosine"] = "constant"
+    stage1_epochs: int = Field(ge=1)
+    stage2_epochs: int = Field(ge=1)
+
+    def epochs(self, stage: int) -> int:
+        return self.stage1_epochs if stage == 1 else self.stage2_epochs
+
+
+RecipeName = Literal["paper", "scratch"]
+
+
+class RecipesParams(Section):
+    paper: RecipeParams = RecipeParams(
+        backbone_trainable=False, lr_backbone=0.0, lr_lora=5e-6, lr_other=5e-5, stage1_epochs=3, stage2_epochs=1
+    )
+    scratch: RecipeParams = RecipeParams(
+        backbone_trainable=True,
+        lr_backbone=1e-3,
+        lr_lora=1e-3,
+        lr_other=1e-3,
+        warmup_steps=20,
+        schedule="cosine",
+        stage1_epochs=3,
+        stage2_epochs=1,
+    )
 
 
 class TokenWeightParams(Section):
@@ -99,7 +136,6 @@ class TokenWeightParams(Section):
 
 
 class StageParams(Section):
-    epochs: int = Field(ge=1)
     transitions: bool = Field(description="add the off-stride reconstruction-transition samples")
     controller_state: bool = Field(description="the prompt carries the previous target controller state")
     token_weights: TokenWeightParams = TokenWeightParams()
@@ -182,12 +218,15 @@ class TrainParams(Section):
     heads: HeadParams = HeadParams()
     loss: LossWeightParams = LossWeightParams()
     geometry_dropout: float = Field(0.5, ge=0, le=1)
+    recipe: Literal["auto", "paper", "scratch"] = Field(
+        "auto", description="auto: scratch for a backbone build_backbone made (random weights), paper otherwise"
+    )
+    recipes: RecipesParams = RecipesParams()
     optimizer: OptimizerParams = OptimizerParams()
     chunk_length: int = Field(16, ge=1, description="decisions of one episode per optimiser step")
     loader_workers: int = Field(1, ge=0, description="DataLoader processes preparing chunks")
-    stage1: StageParams = StageParams(epochs=3, transitions=False, controller_state=False)
+    stage1: StageParams = StageParams(transitions=False, controller_state=False)
     stage2: StageParams = StageParams(
-        epochs=1,
         transitions=True,
         controller_state=True,
         token_weights=TokenWeightParams(motion=3.0, activate=20.0, no_change=1.0),

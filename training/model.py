@@ -1,4 +1,4 @@
-"""StenoVLA-3D: a frozen Qwen3-VL with LoRA, the frozen f_psi, the geometry fusion, memory and heads.
+"""StenoVLA-3D: Qwen3-VL with LoRA (its own weights frozen or trained, by the recipe), f_psi, fusion, memory, heads.
 
 One ``decision_pass`` runs the backbone over a batch of decisions (the prompts, with their
 targets while training) and returns what the memory and the losses need: the geometry
@@ -34,6 +34,7 @@ from training.config import (
     LoraParams,
     PointMapEncoderParams,
     PromptParams,
+    RecipeName,
 )
 from training.constrained import SixFieldConstraint, tokenizer_data
 from training.device import DTYPES
@@ -57,6 +58,8 @@ class ModelSpec(BaseModel):
     heads: HeadParams
     controller_state: bool
     ablation: AblationParams = AblationParams()  # the full model for checkpoints written before the switches
+    recipe: RecipeName = "paper"  # train.recipe as resolved in stage 1 (training/recipe.py)
+    backbone_trained: bool = False  # every backbone weight trained (and stored in the checkpoint), not LoRA alone
 
 
 @dataclass(frozen=True)
@@ -96,7 +99,8 @@ class StenoVLA3D(nn.Module):
         adapter: Path | None = None,
         trainable: bool = True,
     ) -> StenoVLA3D:
-        """Freeze ``base`` and add LoRA: new adapters, or those saved in ``adapter``."""
+        """Add LoRA to ``base`` (new adapters, or those saved in ``adapter``); its own weights stay
+        frozen unless ``spec.backbone_trained`` (the scratch recipe) and ``trainable``."""
         base.requires_grad_(False)
         if adapter is not None:
             backbone = PeftModel.from_pretrained(base, adapter, is_trainable=trainable)
@@ -108,15 +112,27 @@ class StenoVLA3D(nn.Module):
                 target_modules=LORA_TARGETS,
             )
             backbone = get_peft_model(base, config)
+        if spec.backbone_trained and trainable:
+            for name, parameter in backbone.named_parameters():
+                if "lora_" not in name:
+                    parameter.requires_grad_(True)
         return cls(backbone, processor, encoder, spec)
 
     @classmethod
     def build(
-        cls, spec: ModelSpec, encoder: PointMapEncoder, adapter: Path | None = None, trainable: bool = True
+        cls,
+        spec: ModelSpec,
+        encoder: PointMapEncoder,
+        adapter: Path | None = None,
+        trainable: bool = True,
+        weights: dict[str, Tensor] | None = None,
     ) -> StenoVLA3D:
-        """Load the backbone and its processor from ``spec.backbone.checkpoint`` (a local directory)."""
+        """Load the backbone and its processor from ``spec.backbone.checkpoint`` (a local directory),
+        with its own ``weights`` replaced by trained ones where given."""
         path = spec.backbone.checkpoint
         base = Qwen3VLForConditionalGeneration.from_pretrained(path, dtype=DTYPES[spec.backbone.dtype])
+        if weights is not None:
+            base.load_state_dict(weights)
         return cls.wrap(base, AutoProcessor.from_pretrained(path), encoder, spec, adapter, trainable)
 
     @property
@@ -128,10 +144,23 @@ class StenoVLA3D(nn.Module):
         modules = {"fusion": self.fusion, "memory": self.memory, "report": self.report, "shape": self.shape}
         return {name: module for name, module in modules.items() if module is not None}
 
-    def parameter_groups(self) -> tuple[list[nn.Parameter], list[nn.Parameter]]:
-        """(LoRA parameters, new-module parameters): everything that gets gradients."""
-        lora = [p for name, p in self.backbone.named_parameters() if p.requires_grad and "lora_" in name]
-        return lora, [p for module in self.new_modules().values() for p in module.parameters()]
+    def parameter_groups(self) -> dict[str, list[nn.Parameter]]:
+        """Everything that gets gradients: the backbone's own weights (the scratch recipe; else
+        none), its LoRA adapters and the new modules, each group with its learning rate."""
+        named = [(name, p) for name, p in self.backbone.named_parameters() if p.requires_grad]
+        return {
+            "backbone": [p for name, p in named if "lora_" not in name],
+            "lora": [p for name, p in named if "lora_" in name],
+            "other": [p for module in self.new_modules().values() for p in module.parameters()],
+        }
+
+    def backbone_weights(self) -> dict[str, Tensor]:
+        """The backbone's own weights under their ``from_pretrained`` names (LoRA left out)."""
+        return {
+            name.replace(".base_layer.", "."): value.detach().cpu().clone()
+            for name, value in self.causal_lm.state_dict().items()
+            if "lora_" not in name
+        }
 
     def train(self, mode: bool = True) -> StenoVLA3D:
         super().train(mode)

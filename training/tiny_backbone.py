@@ -31,6 +31,7 @@ from schemas.vocab import ReconstructionState
 from training.config import ArchitectureParams
 from training.dataset import EndoCausalDataset
 from training.prompting import prompt_text, target_texts
+from training.recipe import RANDOM_WEIGHTS_MARKER
 
 PAD, IM_START, IM_END = "<|endoftext|>", "<|im_start|>", "<|im_end|>"
 SPECIAL_TOKENS = (
@@ -149,12 +150,15 @@ def random_backbone(
 
 
 def build_tiny_backbone(directory: Path, corpus: Iterable[str], arch: ArchitectureParams, seed: int) -> Path:
-    """Save the tiny model and its processor into ``directory`` (replaced atomically) for ``from_pretrained``."""
+    """Save the tiny model and its processor into ``directory`` (replaced atomically) for
+    ``from_pretrained``, with the note that its weights are random (``train.recipe: auto``)."""
     tokenizer = train_tokenizer(corpus, arch.vocab_size)
     model = random_backbone(arch, tokenizer, seed)
     with atomic_path(directory) as tmp:
         model.save_pretrained(tmp)
         tiny_processor(tokenizer).save_pretrained(tmp)
+        note = {"weights": "random", "seed": seed, "built_by": "endocausal build-backbone (training/tiny_backbone.py)"}
+        (tmp / RANDOM_WEIGHTS_MARKER).write_text(json.dumps(note, indent=2) + "\n")
     return directory
 
 

@@ -11,6 +11,8 @@ L = l_LM L_LM + l_lesion L_lesion + l_write L_write + l_report L_report + l_shap
   the episode's last chunk.
 Each epoch visits the episodes in a seeded random order, each episode's chunks in order;
 the memory starts at zero per episode and is detached after every chunk (one step each).
+The recipe (``train.recipe``, training/recipe.py; fixed in stage 1 and stored in the spec)
+sets which backbone weights learn, the learning rates, warm-up, schedule and epochs.
 Ablations (``train.ablation``, fixed in stage 1 and stored in the checkpoint's spec): without
 persistent memory there is no L_write, without geometry fusion no L_shape; without reasoning
 or temporal memory every loss stays, on the empty-reasoning targets or with h_k = 0.
@@ -18,6 +20,7 @@ or temporal memory every loss stays, on the empty-reasoning targets or with h_k 
 
 from __future__ import annotations
 
+import math
 import os
 from collections import defaultdict
 from pathlib import Path
@@ -31,7 +34,7 @@ from torch.utils.data import DataLoader
 from schemas.atomic import sha256_tree
 from training.checkpoint import load_checkpoint, read_spec, save_checkpoint
 from training.chunks import Chunk, ChunkBuilder, EpochChunks
-from training.config import LossWeightParams, TrainParams
+from training.config import LossWeightParams, RecipeParams, TrainParams
 from training.dataset import EndoCausalDataset
 from training.device import resolve_device, seed_everything
 from training.errors import TrainingError
@@ -39,6 +42,7 @@ from training.memory import LESIONS, MemoryState
 from training.model import ModelSpec, StenoVLA3D
 from training.pointmap_encoder import load_encoder
 from training.prompting import check_token_budget
+from training.recipe import resolve_recipe
 
 LOSSES = ("lm", "lesion", "write", "report", "shape")
 
@@ -90,6 +94,26 @@ def episode_order(chunks: list[list[list[int]]], generator: torch.Generator) -> 
     return [(rows, i == len(chunks[e]) - 1) for e in order for i, rows in enumerate(chunks[e])]
 
 
+def optimiser_and_schedule(
+    groups: dict[str, list[torch.nn.Parameter]], recipe: RecipeParams, weight_decay: float, steps: int
+) -> tuple[torch.optim.AdamW, torch.optim.lr_scheduler.LambdaLR]:
+    """AdamW over the non-empty parameter groups at the recipe's rates, with its warm-up and schedule over ``steps``."""
+    rates = {"backbone": recipe.lr_backbone, "lora": recipe.lr_lora, "other": recipe.lr_other}
+    optimiser = torch.optim.AdamW(
+        [{"params": ps, "lr": rates[name]} for name, ps in groups.items() if ps], weight_decay=weight_decay
+    )
+
+    def factor(step: int) -> float:
+        if step < recipe.warmup_steps:
+            return (step + 1) / recipe.warmup_steps
+        if recipe.schedule == "constant":
+            return 1.0
+        done = (step - recipe.warmup_steps) / max(1, steps - recipe.warmup_steps)
+        return 0.5 * (1.0 + math.cos(math.pi * min(1.0, done)))
+
+    return optimiser, torch.optim.lr_scheduler.LambdaLR(optimiser, factor)
+
+
 def _identity(chunk: Chunk) -> Chunk:
     return chunk
 
@@ -108,6 +132,7 @@ def train_stage(
     seed_everything(params.seed + stage)
     device = resolve_device(params.device)
     settings = params.stage1 if stage == 1 else params.stage2
+    recipe_name, recipe = resolve_recipe(params)
     if stage == 1:
         if encoder_dir is None:
             raise TrainingError("stage 1 needs the pretrained point-map encoder (--pointmap)")
@@ -120,6 +145,8 @@ def train_stage(
             heads=params.heads,
             controller_state=settings.controller_state,
             ablation=params.ablation,
+            recipe=recipe_name,
+            backbone_trained=recipe.backbone_trainable,
         )
         model = StenoVLA3D.build(spec, encoder)
     else:
@@ -131,6 +158,11 @@ def train_stage(
                 f"train.ablation {params.ablation.model_dump()} differs from the stage 1 checkpoint's "
                 f"{spec.ablation.model_dump()}: an ablation is trained from stage 1"
             )
+        if spec.recipe != recipe_name:
+            raise TrainingError(
+                f"train.recipe resolves to {recipe_name!r}, the stage 1 checkpoint was trained by {spec.recipe!r}: "
+                "a recipe is trained from stage 1"
+            )
         model = load_checkpoint(init, spec, trainable=True)
     model.to(device).train()
     dataset = EndoCausalDataset(data, "train", history=spec.prompt.history, image_size=spec.prompt.image_size)
@@ -138,17 +170,18 @@ def train_stage(
     builder = ChunkBuilder(
         model.processor, spec.prompt, spec.controller_state, settings.token_weights, params.loss.review, spec.ablation
     )
-    lora, other = model.parameter_groups()
-    optimiser = torch.optim.AdamW(
-        [{"params": lora, "lr": params.optimizer.lr_lora}, {"params": other, "lr": params.optimizer.lr_other}],
-        weight_decay=params.optimizer.weight_decay,
-    )
+    groups = model.parameter_groups()
+    trained = [p for group in groups.values() for p in group]
     pos_weight = write_pos_weight(dataset).to(device)
     chunks = dataset.episode_chunks(params.chunk_length, settings.transitions)
+    epochs = recipe.epochs(stage)
+    optimiser, schedule = optimiser_and_schedule(
+        groups, recipe, params.optimizer.weight_decay, epochs * sum(map(len, chunks))
+    )
     generator = torch.Generator().manual_seed(params.seed + stage)
     means: dict[str, float] = {}
     with Live(str(metrics), save_dvc_exp=False, dvcyaml=None) as live:
-        for epoch in range(settings.epochs):
+        for epoch in range(epochs):
             dropped = torch.rand(len(dataset), generator=generator) < params.geometry_dropout
             epoch_chunks = EpochChunks(dataset, episode_order(chunks, generator), dropped, builder)
             loader = DataLoader(epoch_chunks, batch_size=None, num_workers=params.loader_workers, collate_fn=_identity)
@@ -158,8 +191,9 @@ def train_stage(
                 losses, state = chunk_losses(model, chunk, state, params.loss, pos_weight)
                 optimiser.zero_grad()
                 losses["total"].backward()
-                torch.nn.utils.clip_grad_norm_([*lora, *other], params.optimizer.grad_clip)
+                torch.nn.utils.clip_grad_norm_(trained, params.optimizer.grad_clip)
                 optimiser.step()
+                schedule.step()
                 state = MemoryState.zeros(1, spec.heads.memory_dim, device) if chunk.episode_end else state.detach()
                 for name, value in losses.items():
                     live.log_metric(f"loss/{name}", value.item())
@@ -169,7 +203,8 @@ def train_stage(
             live.summary["epoch_mean"] = {**means, "epoch": epoch + 1}
     notes = {
         "stage": stage,
-        "epochs": settings.epochs,
+        "recipe": {"name": recipe_name, **recipe.model_dump()},
+        "epochs": epochs,
         "steps": live.step,
         "epoch_mean": means,
         "backbone_sha256": sha256_tree(spec.backbone.checkpoint),

@@ -36,6 +36,12 @@ def _cells(row: Mapping[str, float | None], columns: Sequence[str] = _COLUMNS) -
     return ["--" if row[c] is None else f"{row[c]:.1f}" for c in columns]
 
 
+def _method(metrics: Mapping[str, Any]) -> str:
+    """The policy, with the recipe that trained it (``train.recipe``) where it was trained."""
+    recipe = metrics.get("recipe")
+    return f"{metrics['policy']}, {recipe} recipe" if recipe else metrics["policy"]
+
+
 def _line(cells: Sequence[str]) -> str:
     return "| " + " | ".join(cells) + " |"
 
@@ -79,7 +85,7 @@ def trial_table(metrics: Mapping[str, Any]) -> str:
     lines = [
         _line(["Policy", *_HEADERS, "trials per procedure"]),
         _rule(7),
-        _line([metrics["policy"], *_cells(metrics["table_i"]), str(metrics["seen"]["trials_per_procedure"])]),
+        _line([_method(metrics), *_cells(metrics["table_i"]), str(metrics["seen"]["trials_per_procedure"])]),
         "",
         *_generalisation([metrics], "Generalisation (unseen phantoms)"),
         "",
@@ -99,6 +105,6 @@ def results_table(trial_metrics: Sequence[Mapping[str, Any]]) -> str:
     for m in trial_metrics:
         cells = _cells(m["table_i"])
         n = str(m["seen"]["trials_per_procedure"])
-        lines.append(_line([f"{m['policy']} (simulated phantom)", *cells, n, _latency(m)]))
+        lines.append(_line([f"{_method(m)} (simulated phantom)", *cells, n, _latency(m)]))
     lines += ["", *_generalisation(trial_metrics, "Generalisation (unseen phantoms)")]
     return "\n".join(lines) + "\n\n" + _FOOTNOTE + _PAPER_NOTE + "\n"

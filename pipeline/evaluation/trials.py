@@ -273,9 +273,12 @@ def _avg(row: dict[str, float | None]) -> float | None:
     return round(sum(scored) / len(scored), 2) if scored else None
 
 
-def trial_metrics(policy: PolicyName, trials: list[dict[str, Any]], open_loop: dict[str, Any] | None) -> dict[str, Any]:
+def trial_metrics(
+    policy: PolicyName, trials: list[dict[str, Any]], open_loop: dict[str, Any] | None, recipe: str | None = None
+) -> dict[str, Any]:
     """Per set (seen, unseen): success per procedure (%) and failures by primary cause; the Table I row
-    (open-loop scores and the seen success), the generalisation row (unseen success), latency."""
+    (open-loop scores and the seen success), the generalisation row (unseen success), latency; and
+    the training recipe of a trained policy."""
     sets = {s.value: _set_metrics([t for t in trials if t["set"] == s.value]) for s in TrialSet}
     seen, unseen = sets[TrialSet.SEEN.value]["success"], sets[TrialSet.UNSEEN.value]["success"]
     row: dict[str, float | None] = {
@@ -290,6 +293,7 @@ def trial_metrics(policy: PolicyName, trials: list[dict[str, Any]], open_loop: d
     }
     return {
         "policy": policy.value,
+        "recipe": recipe,
         **sets,
         "table_i": row | {"avg": _avg(row)},
         "generalisation": generalisation | {"avg": _avg(generalisation)},

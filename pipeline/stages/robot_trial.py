@@ -202,6 +202,15 @@ def _sim_trial(trial: TrialSpec, policy: PolicySpec, params: Params, out_dir: Pa
     }
 
 
+def _recipe(policy: PolicySpec) -> str | None:
+    """The training recipe of a checkpoint's policy (Table I names it), None for the rule-based ones."""
+    if policy.checkpoint is None:
+        return None
+    from training.checkpoint import read_spec  # torch and transformers only for a trained policy
+
+    return read_spec(policy.checkpoint).recipe
+
+
 def robot_trial(
     policy: PolicySpec, out_dir: Path, metrics_path: Path, params: Params, open_loop: Path | None = None
 ) -> dict[str, Any]:
@@ -211,7 +220,7 @@ def robot_trial(
         tmp.mkdir(parents=True)
         run = functools.partial(_sim_trial, policy=policy, params=params, out_dir=tmp)
         trials = list(map_episodes(run, trial_specs(params), params.executor, desc="robot-trial"))
-        metrics = trial_metrics(policy.name, trials, loop_metrics)
+        metrics = trial_metrics(policy.name, trials, loop_metrics, _recipe(policy))
         (tmp / "table.md").write_text(trial_table(metrics))
     metrics_path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(metrics_path) as tmp:
