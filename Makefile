@@ -31,14 +31,17 @@ demo: $(STAMP)
 	$(RUN) $(BIN)/dvc repro
 	$(RUN) $(BIN)/dvc metrics show
 
-## Run the test suite (fast tests, then the slow ones: CI runs both).
+## Run the test suite (fast tests, then the slow ones: CI runs both), on both cores: a test
+## file per worker (pytest-xdist), so the DVC end-to-end test runs beside the other slow ones.
+PYTEST := $(RUN) $(BIN)/pytest -n 2 --dist loadfile
+
 test: $(STAMP)
-	$(RUN) $(BIN)/pytest
+	$(PYTEST)
 	$(MAKE) test-slow
 
 ## The slow end-to-end tests, with the two environments they run against.
 test-slow: $(STAMP) labelstudio-env da3-env
-	$(RUN) $(BIN)/pytest -m slow
+	$(PYTEST) -m slow
 
 ## Throughput benchmarks (never asserted in tests).
 bench: $(STAMP)

@@ -31,10 +31,11 @@ def set_params(project: Path, **sections: dict) -> None:
 
 
 def _smoke_training(project: Path) -> None:
-    """Training in a project copy is a smoke run: one epoch for f_psi and for each stage."""
+    """Training in a project copy is a smoke run: one epoch for f_psi and for each stage, whichever the recipe."""
     train = yaml.safe_load((project / "params.yaml").read_text())["train"]
     train["pointmap"]["pretrain"]["epochs"] = 1
-    train["stage1"]["epochs"] = 1
+    for recipe in train["recipes"].values():
+        recipe["stage1_epochs"] = 1
     set_params(project, train=train)
 
 
