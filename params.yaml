@@ -324,7 +324,8 @@ train:                    # StenoVLA-3D (SPEC §4 Training; training/): endocaus
     token_weights: {motion: 3.0, activate: 20.0, no_change: 1.0}
   decode:
     max_new_tokens: 192   # greedy
-    use_cache: false      # the paper decodes with the KV cache disabled
+    use_cache: true       # the same greedy text as without (tests/test_training_model.py), faster; the paper
+                          # timed its decisions with the cache off (endocausal bench policy times both)
     constrained: true     # only well-formed outputs: the six tags in order, closed vocabularies, within the budget
                           # (training/constrained.py, lm-format-enforcer); false: free greedy decoding as the paper
   latency:                # endocausal bench policy

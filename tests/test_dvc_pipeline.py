@@ -83,12 +83,10 @@ def _assert_relabelled_by_the_rule(before: list[Decision], after: list[Decision]
 def project(tmp_path_factory) -> Path:
     """The project copy at CI sizes: the full repro trains, evaluates and runs four policies'
     trials. One augmented variant per recording, one seen and one unseen trial per organ,
-    shorter trials (an expert trial needs about 75 decisions), greedy decoding with the KV
-    cache (the same text; the budget stays train.decode.max_new_tokens, which every training
-    target must fit) and one timed decision in the policy benchmark."""
+    shorter trials (an expert trial needs about 75 decisions) and one timed decision in the
+    policy benchmark."""
     project = copy_project(tmp_path_factory.mktemp("project"))
     train = yaml.safe_load((project / "params.yaml").read_text())["train"]
-    train["decode"]["use_cache"] = True
     train["latency"]["decisions"] = 1
     trials = {"trials_per_procedure": 1, "unseen_trials_per_procedure": 1}
     set_params(project, augment={"variants": 1}, runtime={"max_decisions": 100}, robot_trial=trials, train=train)

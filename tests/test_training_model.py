@@ -245,15 +245,17 @@ def test_seeded_training_steps_are_deterministic(tmp_path):
     assert all(torch.equal(a, b) for a, b in zip(*runs))
 
 
-@pytest.mark.parametrize("use_cache", [False, True])
-def test_constrained_decoding_answers_well_formed_with_random_weights(built, use_cache):
-    """The untrained tiny model, greedy through generate() with and without the KV cache:
-    free decoding gives no valid answer, constrained decoding a valid one within the budget."""
+def test_constrained_decoding_answers_well_formed_with_random_weights_and_the_cache_changes_nothing(built):
+    """The untrained tiny model, greedy through generate(): free decoding gives no valid answer,
+    constrained decoding a valid one within the budget, the same text with and without the KV cache."""
     _, model = built
     free = StenoVLAPolicy(model, DecodeParams(max_new_tokens=192, constrained=False)).decide(_observation(1, False))
     assert not parse_output(free.text).valid
-    policy = StenoVLAPolicy(model, DecodeParams(max_new_tokens=192, use_cache=use_cache))
-    for k in (1, 2):
-        parsed = parse_output(policy.decide(_observation(k, k > 1)).text)
-        assert parsed.valid, parsed.problems
+    texts = []
+    for use_cache in (False, True):
+        policy = StenoVLAPolicy(model, DecodeParams(max_new_tokens=192, use_cache=use_cache))
+        texts.append([policy.decide(_observation(k, k > 1)).text for k in (1, 2)])
         assert policy.last_new_tokens <= 192
+    assert texts[0] == texts[1]
+    for text in texts[0]:
+        assert parse_output(text).valid, parse_output(text).problems

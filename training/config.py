@@ -143,7 +143,7 @@ class StageParams(Section):
 
 class DecodeParams(Section):
     max_new_tokens: int = Field(192, ge=1)
-    use_cache: bool = Field(False, description="KV cache (the paper decodes without)")
+    use_cache: bool = Field(True, description="KV cache: the same greedy text, faster (the paper timed without)")
     constrained: bool = Field(
         True, description="only well-formed six-field outputs within max_new_tokens (false: the paper's free decoding)"
     )

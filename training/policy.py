@@ -42,7 +42,7 @@ class StenoVLAPolicy:
     def from_checkpoint(cls, directory: Path, train: TrainParams | None = None) -> StenoVLAPolicy:
         """The model saved by a training stage in ``directory``, on ``train.device``, decoding by ``train.decode``.
 
-        Without ``train``: the defaults of ``TrainParams`` (device auto, greedy, 192 new tokens, no KV cache).
+        Without ``train``: the defaults of ``TrainParams`` (device auto, greedy, constrained, 192 new tokens, KV cache).
         """
         train = train if train is not None else TrainParams()
         model = load_checkpoint(directory, device=resolve_device(train.device))
