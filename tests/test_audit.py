@@ -213,7 +213,7 @@ def test_the_report_lists_every_violation_and_is_deterministic(copy, params_file
         lambda rows: [r.model_copy(update={"needs_review": not r.needs_review}) for r in rows[:3]] + rows[3:],
     )
     result = audit(dataset, raw, load_params(params_file))
-    first, second = write_report(result, tmp_path / "a", listed=2), write_report(result, tmp_path / "b", listed=2)
+    first, second = (write_report(result, tmp_path / name, listed=2, dataset=dataset) for name in ("a", "b"))
     for name in ("report.html", "violations.json", "summary.json"):
         assert (tmp_path / "a" / name).read_bytes() == (tmp_path / "b" / name).read_bytes()
     assert len(_violations(tmp_path / "a")) == len(result.violations) == 3
@@ -223,3 +223,21 @@ def test_the_report_lists_every_violation_and_is_deterministic(copy, params_file
     summary = json.loads((tmp_path / "a/summary.json").read_text())
     assert summary["violations"]["total"] == summary["violations"][result.violations[0].check] == 3
     assert not summary["passed"]
+
+
+def test_the_report_goes_beside_the_audited_dataset_and_never_over_another_ones(copy, params_file, tmp_path):
+    """Without --out the report is <dataset>.audit; a directory holding another dataset's audit is refused."""
+    dataset, raw = copy
+    runner = CliRunner()
+    done = runner.invoke(app, ["audit", str(dataset), "--raw", str(raw), "--params", str(params_file)])
+    assert done.exit_code == 0, done.output
+    own = dataset.parent / f"{dataset.name}.audit"
+    assert json.loads((own / "summary.json").read_text())["dataset"] == f"../{dataset.name}"
+    other = tmp_path / "other"
+    other.mkdir()
+    before = (own / "summary.json").read_bytes()
+    refused = runner.invoke(
+        app, ["audit", str(other), "--raw", str(raw), "--params", str(params_file), "--out", str(own)]
+    )
+    assert refused.exit_code == 1 and f"holds the audit of {dataset.resolve()}" in refused.output
+    assert (own / "summary.json").read_bytes() == before, "the other run's report is untouched"

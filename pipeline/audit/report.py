@@ -7,6 +7,7 @@ import base64
 import html
 import io
 import json
+import os
 from collections import Counter
 from collections.abc import Sequence
 from pathlib import Path
@@ -18,8 +19,15 @@ from pipeline.audit.run import AuditResult
 from pipeline.rules import RULE_VERSION
 from schemas.atomic import atomic_path
 from schemas.audit import CHECK_DESCRIPTIONS, AuditCheck
+from schemas.errors import EndoCausalError
 
 REPORT, VIOLATIONS, SUMMARY = "report.html", "violations.json", "summary.json"
+
+
+class AuditError(EndoCausalError):
+    """The audit cannot write where it was asked to."""
+
+
 _TOP_EPISODES = 15
 
 _STYLE = """body{font-family:sans-serif;margin:2em;max-width:80em}table{border-collapse:collapse;margin:1em 0}
@@ -27,10 +35,12 @@ td,th{border:1px solid #ccc;padding:.25em .5em;text-align:left;vertical-align:to
 .pass{color:#1a7f37}.fail{color:#cf222e}.skip{color:#9a6700}code{font-size:90%}"""
 
 
-def summary(result: AuditResult) -> dict[str, object]:
-    """The numbers of the audit, as the DVC metrics file holds them."""
+def summary(result: AuditResult, dataset: str) -> dict[str, object]:
+    """The numbers of the audit, as the DVC metrics file holds them, and which dataset it audited
+    (its path relative to the report's directory, so the file is the same in every clone)."""
     counts = result.counts()
     return {
+        "dataset": dataset,
         "passed": result.passed,
         "rule_version": RULE_VERSION,  # the rules every label was re-derived with
         "violations": {"total": len(result.violations), **{c.value: counts[c] for c in AuditCheck}},
@@ -151,11 +161,32 @@ def _html(result: AuditResult, listed: int) -> str:
 """
 
 
-def write_report(result: AuditResult, out_dir: Path, listed: int) -> Path:
+def audited_from(out_dir: Path, dataset: Path) -> str:
+    """How ``out_dir``'s summary names ``dataset``: its path relative to ``out_dir``."""
+    return Path(os.path.relpath(dataset.resolve(), out_dir.resolve())).as_posix()
+
+
+def check_report_dir(out_dir: Path, dataset: Path) -> None:
+    """Refuse an ``out_dir`` that holds the audit of another dataset (it would be replaced)."""
+    previous = out_dir / SUMMARY
+    if not previous.is_file():
+        return
+    try:
+        audited = json.loads(previous.read_text()).get("dataset")
+    except (json.JSONDecodeError, AttributeError):
+        audited = None
+    if audited is not None and audited != audited_from(out_dir, dataset):
+        raise AuditError(
+            f"{out_dir} holds the audit of {(out_dir / audited).resolve()}, not of {dataset.resolve()}: "
+            "pass another --out (by default the report goes beside the audited dataset)"
+        )
+
+
+def write_report(result: AuditResult, out_dir: Path, listed: int, dataset: Path) -> Path:
     """Write the three files into ``out_dir`` (each atomically); returns the report's path."""
     documents = {
         VIOLATIONS: json.dumps([v.model_dump(mode="json") for v in result.violations], indent=1) + "\n",
-        SUMMARY: json.dumps(summary(result), indent=2) + "\n",
+        SUMMARY: json.dumps(summary(result, audited_from(out_dir, dataset)), indent=2) + "\n",
         REPORT: _html(result, listed),
     }
     for name, text in documents.items():

@@ -244,7 +244,9 @@ def export_lerobot(
 def audit(
     dataset: Path = typer.Argument(..., help="the assembled dataset"),
     raw: Path = _path("raw recordings (manifest paths are relative to it)"),
-    out: Path = _path("report.html, violations.json and summary.json"),
+    out: Path = typer.Option(
+        None, help="report.html, violations.json and summary.json (default: <dataset>.audit beside the dataset)"
+    ),
     params: Path = PARAMS,
 ) -> None:
     """Re-verify a built dataset; exits non-zero listing each violation, and writes the audit report."""
@@ -261,7 +263,7 @@ def audit(
         typer.echo(str(violation), err=True)
     more = len(result.violations) - p.audit.listed
     if more > 0:
-        typer.echo(f"... and {more} more in {out / 'violations.json'}", err=True)
+        typer.echo(f"... and {more} more in {report.parent / 'violations.json'}", err=True)
     fail(f"audit failed: {len(result.violations)} violation(s) in {dataset} -> {report}")
 
 
