@@ -3,8 +3,8 @@
 Polygons and masks (CVAT RLE) become ``ReviewedInstance``s, frame tags become
 ``ReviewedEvent``s (recovery tags on consecutive frames merge into one interval). What
 cannot be taken — other shape types (boxes, polylines, points, skeletons, ...), unknown
-labels or attribute values, bad polygons, frames past the end of the video — is reported
-element by element, naming the file, the frame and the element.
+labels or attribute values, bad polygons, frames past the end of the video, a track id used
+twice — is reported element by element, naming the file, the frame and the element.
 """
 
 from __future__ import annotations
@@ -69,7 +69,20 @@ def read_cvat(
         raise ImportFailed([ImportProblem(file, f"<{root.tag}>", "not a CVAT 1.1 export (<annotations><version>1.1)")])
     ctx = _context(root, path, recording, label_map or {})
     result = ImportResult()
+    seen: dict[str, str] = {}
     for track in root.findall("track"):
+        track_id, label = track.get("id", "-1"), ctx.label(track)
+        if track_id in seen:
+            result.problems.append(
+                ImportProblem(
+                    file,
+                    f"track {track_id} ({label!r})",
+                    f"track id {track_id} is used twice (first by a {seen[track_id]!r} track): "
+                    "this second track is not imported",
+                )
+            )
+            continue
+        seen[track_id] = label
         _read_track(track, ctx, result)
     for image in root.findall("image"):
         _read_image(image, ctx, result)

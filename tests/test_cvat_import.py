@@ -150,3 +150,14 @@ def test_other_tools_files_import_or_are_rejected_with_reasons(name):
     assert bool(result.instances) == polygons, "the files' polygons are imported"
     unmapped = read_cvat(path, lenient=True)
     assert all("unknown label" in p.reason for p in unmapped.rejected)
+
+
+def test_a_track_id_used_twice_is_reported_and_its_second_track_left_out(tmp_path):
+    first, second = CvatTrack(3, "polyp", (CvatShape(1, SQUARE),)), CvatTrack(3, "ulcer", (CvatShape(2, SQUARE),))
+    path = _write(tmp_path, _task([first, second]))
+    with pytest.raises(ImportFailed, match="track id 3 is used twice"):
+        read_cvat(path, metadata())
+    lenient = read_cvat(path, metadata(), lenient=True)
+    assert [(i.track_id, i.instance_class) for i in lenient.instances] == [(3, InstanceClass.POLYP)]
+    (problem,) = lenient.problems
+    assert str(path) in str(problem) and "track 3 ('ulcer')" in str(problem)
