@@ -206,6 +206,7 @@ pointmaps:                # per-view [X, Y, Z, M] at 112 x 112 (SPEC §3.16), re
 
 assemble:                 # data/endocausal: tables, frames, point maps, meta, plots, dataset card
   version: 0.1.0
+  license: unknown        # the dataset card's license, a Hugging Face license id (e.g. cc-by-4.0): set it to publish
   instruction: Navigate the endoscope through the lumen, traverse the stenosis, reconstruct it and report lesions.
 
 lerobot:                  # optional export of data/endocausal as LeRobotDataset v3.0 (endocausal export-lerobot)

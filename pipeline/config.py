@@ -338,6 +338,9 @@ class AssembleParams(Section):
     """The assembled dataset (data/endocausal): its version and the task instruction every sample carries."""
 
     version: str = Field("0.1.0", pattern=r"^\d+\.\d+\.\d+$", description="dataset version (semver)")
+    license: str = Field(
+        "unknown", min_length=1, description="the dataset card's license (a Hugging Face license id; set it to publish)"
+    )
     instruction: str = Field(
         "Navigate the endoscope through the lumen, traverse the stenosis, reconstruct it and report lesions.",
         min_length=1,

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+import yaml
 
 from pipeline.config import DATASET_SECTIONS, Params, dataset_params, dataset_params_hash, load_params
 from pipeline.core.video import iter_video_frames
@@ -154,6 +155,10 @@ def test_stats_plots_and_card_show_the_stride_decisions(built):
         counts = {row["motion_action"]: int(row["count"]) for row in csv.DictReader(handle)}
     assert counts == {a: c["count"] for a, c in stride["original"]["motion_action"].items()}
     card = (root / "README.md").read_text()
+    meta = yaml.safe_load(card.split("---\n")[1])  # the Hugging Face dataset-card front matter
+    assert meta["task_categories"] == ["robotics"] and meta["license"] == "unknown"
+    assert {c["config_name"]: c["data_files"] for c in meta["configs"]}["decisions"] == "tables/decisions.parquet"
+    assert all((root / c["data_files"]).is_file() for c in meta["configs"])
     assert "## Steering" in card and "| **steering** |" in card and "| beyond tau_a |" in card
 
 

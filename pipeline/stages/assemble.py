@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
+import yaml
 
 from pipeline.config import Params, dataset_params, dataset_params_hash
 from pipeline.core.dataset_layout import DatasetLayout, dataset_counts, frame_locations
@@ -269,11 +270,35 @@ decisions with a target (tau_a = {stride["tau_a"]:g} px; the histograms are in `
 """
 
 
-def _card(info: Mapping[str, Any], stats: Mapping[str, Any]) -> str:
+_SIZE_CATEGORIES = ((1_000, "n<1K"), (10_000, "1K<n<10K"), (100_000, "10K<n<100K"), (float("inf"), "n>100K"))
+
+
+def _front_matter(info: Mapping[str, Any], license_id: str) -> str:
+    """The card's YAML metadata in the Hugging Face dataset-card convention: one config per table."""
+    decisions = sum(info["counts"]["decisions"].values())
+    size = next(name for bound, name in _SIZE_CATEGORIES if decisions < bound)
+    meta = {
+        "license": license_id,
+        "pretty_name": f"EndoCausal {info['version']}",
+        "task_categories": ["robotics"],
+        "tags": ["endoscopy", "medical", "vision-language-action", "navigation", "point-maps", "simulation"],
+        "size_categories": [size],
+        "configs": [
+            {"config_name": "decisions", "data_files": "tables/decisions.parquet", "default": True},
+            {"config_name": "episodes", "data_files": "tables/episodes.parquet"},
+            {"config_name": "events", "data_files": "tables/events.parquet"},
+        ],
+    }
+    return "---\n" + yaml.safe_dump(meta, sort_keys=False) + "---\n\n"
+
+
+def _card(info: Mapping[str, Any], stats: Mapping[str, Any], license_id: str) -> str:
     counts = info["counts"]
     rows = "\n".join(f"| {s} | {len(info['splits'][s])} | {counts['decisions'][s]} |" for s in (x.value for x in Split))
     fields = "\n".join(f"- `{name}`: {kind}" for name, kind in info["features"]["decisions"].items())
-    return f"""# EndoCausal {info["version"]}
+    return (
+        _front_matter(info, license_id)
+        + f"""# EndoCausal {info["version"]}
 
 Robotic-endoscopy decision dataset: per decision step, the endoscope frame, the navigation
 state, safety constraint, motion and reconstruction actions, lesion labels, a causal
@@ -318,6 +343,7 @@ train = EndoCausalDataset("data/endocausal", "train", history=4)
 sample = train[0]  # image, history, instruction, clip, targets
 ```
 """
+    )
 
 
 def assemble(inputs: Inputs, out_dir: Path, params: Params, project: Path = Path(".")) -> dict[str, Any]:
@@ -389,5 +415,5 @@ def assemble(inputs: Inputs, out_dir: Path, params: Params, project: Path = Path
         _write_json(out.params, dataset_params(params))
         _write_json(out.stats, stats)
         _write_plots(out.plots_dir, stats, sorted(episodes, key=lambda e: e.episode_id))
-        out.card.write_text(_card(info, stats))
+        out.card.write_text(_card(info, stats, params.assemble.license))
     return info
