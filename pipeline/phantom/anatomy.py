@@ -25,7 +25,6 @@ STENOSIS_AT = 0.58  # stenosis centre as a fraction of the phantom length
 SHOULDER_FRACTION = 0.6  # the narrowing's shoulders either side, as a fraction of the stenosis length
 MAX_THROAT_FRACTION = 0.92  # an (eccentric) opening stays inside this share of the normal radius
 BEND_KEEP_CLEAR_MM = 25.0  # no bend or occluding fold this near the entrance or the stenosis
-BEND_GAP_MM = 10.0  # bends are separate flexures: straight lumen at least this long between two
 FOLD_WIDTH_MM = (1.5, 3.0)  # an occluding fold's half-thickness along the lumen
 
 
@@ -235,33 +234,22 @@ def _smooth_noise(rng: np.random.Generator, shape: tuple[int, int], cells: tuple
 
 
 def draw_bends(op: OrganParams, stenosis_s: float, stenosis_length: float, rng: np.random.Generator) -> list[Bend]:
-    """The organ's bends, drawn from its ranges; none overlaps the start, the stenosis or
-    another bend (overlapping bends would add up to one compound turn beyond the ranges), and
-    none is so short that the lumen folds over itself (:func:`shortest_bend_mm`)."""
+    """The organ's bends, drawn from its ranges; none overlaps the start or the stenosis."""
     bends = []
-    keep_out = [_around(stenosis_s, stenosis_length / 2 + BEND_KEEP_CLEAR_MM)]
     for _ in range(int(rng.integers(op.bends[0], op.bends[1] + 1))):
-        angle = float(rng.uniform(*op.bend_angle_deg))
-        length = max(float(rng.uniform(*op.bend_length_mm)), shortest_bend_mm(angle, op.radius_mm))
+        length = float(rng.uniform(*op.bend_length_mm))
         half = length / 2
-        lo, hi = half + START_MM + BEND_KEEP_CLEAR_MM, op.length_mm - half - 20.0
+        keep_out = ((0.0, START_MM + BEND_KEEP_CLEAR_MM), _around(stenosis_s, stenosis_length / 2 + BEND_KEEP_CLEAR_MM))
+        lo, hi = half + keep_out[0][1], op.length_mm - half - 20.0
         for _ in range(20):  # rejection: a centre whose span clears the keep-out zones
             centre = float(rng.uniform(lo, hi)) if hi > lo else lo
             span = (centre - half, centre + half)
-            if all(span[1] <= a or span[0] >= b for a, b in keep_out):
+            if all(span[1] <= a or span[0] >= b for a, b in keep_out[1:]):
                 break
         else:
             continue
-        keep_out.append(_around(centre, half + BEND_GAP_MM))
-        bends.append(Bend(centre, length, angle, float(rng.uniform(-np.pi, np.pi))))
+        bends.append(Bend(centre, length, float(rng.uniform(*op.bend_angle_deg)), float(rng.uniform(-np.pi, np.pi))))
     return bends
-
-
-def shortest_bend_mm(angle_deg: float, radius_mm: float) -> float:
-    """The shortest arc over which a bend of ``angle_deg`` keeps the centreline's tightest radius
-    of curvature at least the lumen's radius (tighter, the inner wall would fold over itself): the
-    raised-cosine curvature peaks at twice its mean, angle / length."""
-    return 2.0 * np.deg2rad(angle_deg) * radius_mm
 
 
 def _around(centre: float, half: float) -> tuple[float, float]:
