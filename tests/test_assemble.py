@@ -44,7 +44,7 @@ def test_info_counts_match_the_tables(built):
     assert info["version"] == "0.1.0" and len(info["params_hash"]) == 64
     head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=built, capture_output=True, text=True).stdout.strip()
     assert info["code_version"].removesuffix("+dirty") == head
-    assert list(info) == sorted(info) and (root / "README.md").read_text().startswith("# EndoCausal 0.1.0")
+    assert list(info) == sorted(info) and "\n---\n\n# EndoCausal 0.1.0\n" in (root / "README.md").read_text()
     plots = ("motion_action", "navigation_state", "episode_length", "original_motion_action")
     for name in (*plots, "original_steering_by_state", "original_target_offset"):
         assert (root / f"plots/{name}.csv").read_text().count("\n") > 1
