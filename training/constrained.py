@@ -15,6 +15,8 @@ has, so the tokenizer data are built here from its documented parts.
 
 from __future__ import annotations
 
+from functools import cache
+
 import torch
 from lmformatenforcer import RegexParser, TokenEnforcer
 from lmformatenforcer.tokenenforcer import TokenEnforcerTokenizerData
@@ -22,6 +24,12 @@ from transformers import LogitsProcessor, PreTrainedTokenizerBase
 
 from pipeline.rules.output_format import output_pattern, shortest_completion
 from training.errors import TrainingError
+
+
+@cache
+def format_parser() -> RegexParser:
+    """The format's character-level parser; compiling the regex takes a second or two, so once."""
+    return RegexParser(output_pattern())
 
 
 def tokenizer_data(tokenizer: PreTrainedTokenizerBase) -> TokenEnforcerTokenizerData:
@@ -39,7 +47,7 @@ class SixFieldConstraint(LogitsProcessor):
 
     def __init__(self, tokenizer: PreTrainedTokenizerBase, data: TokenEnforcerTokenizerData, max_new_tokens: int):
         self.tokenizer, self.max_new_tokens = tokenizer, max_new_tokens
-        self.enforcer = TokenEnforcer(data, RegexParser(output_pattern()))
+        self.enforcer = TokenEnforcer(data, format_parser())
         self.start: int | None = None
         self.forced: dict[int, list[int]] = {}
         shortest = self._cost("")
