@@ -94,8 +94,9 @@ def test_only_lora_and_new_modules_get_gradients(built):
 
 
 def _train(model, params, chunks, recipe, epochs) -> None:
-    optimiser, schedule = optimiser_and_schedule(model.parameter_groups(), recipe, 0.01, epochs * sum(map(len, chunks)))
-    trained = [p for group in model.parameter_groups().values() for p in group]
+    groups = model.parameter_groups()
+    optimiser, schedule = optimiser_and_schedule(groups, recipe, 0.01, epochs * sum(map(len, chunks)))
+    trained = [p for group in groups.values() for p in group]
     model.train()
     for _ in range(epochs):
         for episode in chunks:

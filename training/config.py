@@ -218,7 +218,7 @@ class TrainParams(Section):
     heads: HeadParams = HeadParams()
     loss: LossWeightParams = LossWeightParams()
     geometry_dropout: float = Field(0.5, ge=0, le=1)
-    recipe: Literal["auto", "paper", "scratch"] = Field(
+    recipe: Literal["auto"] | RecipeName = Field(
         "auto", description="auto: scratch for a backbone build_backbone made (random weights), paper otherwise"
     )
     recipes: RecipesParams = RecipesParams()

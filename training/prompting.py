@@ -43,7 +43,7 @@ def prompt_text(instruction: str, history: int, state: ReconstructionState | Non
 
 
 def chat_text(processor: ProcessorMixin, text: str, images: int) -> str:
-    """The chat template applied to one user turn with ``images`` image placeholders, ready for generation."""
+    """The chat template applied to one user turn holding ``images`` images and ``text``, ready for generation."""
     content = [{"type": "image"}] * images + [{"type": "text", "text": text}]
     return processor.apply_chat_template(
         [{"role": "user", "content": content}], add_generation_prompt=True, tokenize=False
