@@ -861,6 +861,7 @@ stages:
       - pipeline/evaluation/scores.py
       - pipeline/rules
       - pipeline/runtime/config.py
+      - pipeline/runtime/lockstep.py
       - pipeline/runtime/policy.py
       - pipeline/stages/evaluate.py
       - schemas/arrow.py

@@ -217,6 +217,7 @@ lerobot:                  # optional export of data/endocausal as LeRobotDataset
 
 evaluate:                 # open-loop evaluation (SPEC 4): greedy decoding by train.decode, at stride labels.stride
   split: test             # the recorded (unaugmented) episodes of this split
+  lockstep: 16            # episodes replayed side by side, each round's decisions in one batch (1: one at a time)
 
 audit:                    # endocausal audit: re-verifies data/endocausal against the raw files and the rules
   scale_tolerance: 0.005  # |95th percentile of a stored view's valid Z - 1| allowed (float16 rounding)
@@ -360,3 +361,4 @@ robot_trial:              # endocausal robot-trial --backend sim: closed-loop tr
   seed: 20261212          # draws each trial's motion seed (drift, noise), the unseen phantoms and the random policy's moves
   trials_per_procedure: 2 # seen trials per organ, on the sample's phantoms from their entrance pose (Table I); the paper's protocol is 36
   unseen_trials_per_procedure: 2  # per organ, on phantoms the sample never used (generalisation, reported apart)
+  lockstep: 16            # StenoVLA-3D trials side by side per process, each round's decisions in one batch (1: one at a time)

@@ -376,12 +376,18 @@ class RobotTrialParams(Section):
     unseen_trials_per_procedure: int = Field(
         2, ge=0, description="trials per organ on phantoms the sample never used (generalisation, reported apart)"
     )
+    lockstep: int = Field(
+        16, ge=1, description="StenoVLA-3D trials run side by side in one process, each round's decisions in one batch"
+    )
 
 
 class EvaluateParams(Section):
     """Open-loop evaluation (pipeline/stages/evaluate.py): one split's recorded episodes, decoded by train.decode."""
 
     split: Split = Field(Split.TEST, description="the split whose recorded (unaugmented) episodes are replayed")
+    lockstep: int = Field(
+        16, ge=1, description="recorded episodes replayed side by side, each round's decisions in one batch"
+    )
 
 
 class Params(Section):

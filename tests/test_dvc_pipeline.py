@@ -84,11 +84,13 @@ def project(tmp_path_factory) -> Path:
     """The project copy at CI sizes: the full repro trains, evaluates and runs four policies'
     trials. One augmented variant per recording, one seen and one unseen trial per organ,
     trials cut at 40 decisions (the stages are checked here, not success: an expert trial
-    needs about 75, and tests/test_robot_trial.py checks that it succeeds) and one timed
+    needs about 75, and tests/test_robot_trial.py checks that it succeeds), 128 new tokens at
+    most (the copy's longest target is under 100: the budget guard checks it) and one timed
     decision in the policy benchmark."""
     project = copy_project(tmp_path_factory.mktemp("project"))
     train = yaml.safe_load((project / "params.yaml").read_text())["train"]
     train["latency"]["decisions"] = 1
+    train["decode"]["max_new_tokens"] = 128
     trials = {"trials_per_procedure": 1, "unseen_trials_per_procedure": 1}
     set_params(project, augment={"variants": 1}, runtime={"max_decisions": 40}, robot_trial=trials, train=train)
     run(["git", "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qam", "CI sizes"], project)

@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from pipeline.evaluation.open_loop import episode_decisions, evaluate_episode, evaluate_lockstep
 from pipeline.evaluation.scores import scores
 from pipeline.rules.output_format import DecisionOutput, format_output
 from pipeline.runtime.policy import Observation, PolicyDecision
@@ -16,7 +17,10 @@ from schemas.split import SplitDecision
 from schemas.tables import read_records
 from schemas.vocab import LesionClass, MotionAction, ReconstructionState, Split
 from tests.test_assemble import built
+from tests.tiny_vla import build_tiny_vla, synthetic_episode, tiny_params
+from training.config import DecodeParams
 from training.dataset import EndoCausalDataset
+from training.policy import StenoVLAPolicy
 
 __all__ = ["built"]
 SPLIT = Split.TRAIN  # the tiny dataset's 2 recordings are both in train; the scorer only sees originals
@@ -117,3 +121,18 @@ def test_wrong_actions_and_garbage_are_counted_wrong(built, tmp_path):
     confusion = (tmp_path / "eval/confusion.csv").read_text().splitlines()
     assert confusion[0] == "actual,predicted" and len(confusion) == n + 1
     assert len((tmp_path / "eval/predictions.jsonl").read_text().splitlines()) == n
+
+
+def test_lockstep_replay_batches_the_model_and_changes_no_result(built, tmp_path):
+    """Episodes of unequal length replayed side by side through the tiny StenoVLA-3D, their
+    decisions batched, give what each gives alone."""
+    model = build_tiny_vla(tmp_path, tiny_params(), [synthetic_episode("ep", 6, seed=1)])
+    policy = StenoVLAPolicy(model, DecodeParams(max_new_tokens=64))
+    dataset = EndoCausalDataset(built / "data/endocausal", SPLIT, history=policy.history)
+    episodes = [(episode_id, decisions[:n]) for (episode_id, decisions), n in zip(episode_decisions(dataset), (4, 2))]
+    assert len(episodes) == 2
+    alone = [evaluate_episode(policy, dataset, *episode) for episode in episodes]
+    together = evaluate_lockstep(policy, dataset, episodes)
+    for a, b in zip(alone, together):
+        assert [s.parsed for s in a.steps] == [s.parsed for s in b.steps] and len(a.steps) in (4, 2)
+        assert a.predicted_report == b.predicted_report and a.target_report == b.target_report

@@ -34,7 +34,7 @@ from pipeline.runtime.loop import DecisionRecord, EpisodeEnd, EpisodeResult
 from pipeline.runtime.policy import Observation
 from pipeline.runtime.reference import ForwardPolicy, RandomPolicy
 from pipeline.runtime.sim_backend import FrameTruth
-from pipeline.stages.robot_trial import PolicySpec, _sim_trial
+from pipeline.stages.robot_trial import PolicySpec, sim_trials
 from schemas.vocab import (
     InstanceClass,
     LesionClass,
@@ -48,6 +48,8 @@ from schemas.vocab import (
     SafetyConstraint,
     TargetSource,
 )
+from tests.tiny_vla import build_tiny_vla, synthetic_episode, tiny_params
+from training.checkpoint import save_checkpoint
 
 N = NavigationState
 
@@ -266,7 +268,7 @@ def test_the_expert_succeeds_in_a_simulated_trial(tmp_path):
     params = _small(load_params("params.yaml"))
     phantom = RecordingSpec("unseen-esophagus-900", Organ.ESOPHAGUS, OpeningShape.ELLIPTICAL, 1, 1, seed=11)
     trial = TrialSpec("unseen-esophagus-900", TrialSet.UNSEEN, phantom, motion_seed=11)
-    summary = _sim_trial(trial, PolicySpec(PolicyName.EXPERT), params, tmp_path)
+    (summary,) = sim_trials([trial], PolicySpec(PolicyName.EXPERT), params, tmp_path)
     log = json.loads((tmp_path / "unseen-esophagus-900.json").read_text())
     assert summary["success"], log["failures"]
     assert summary["set"] == log["set"] == "unseen" and log["motion_seed"] == 11
@@ -290,7 +292,7 @@ def test_the_expert_succeeds_in_a_simulated_trial(tmp_path):
     replay_dir = tmp_path / "replay"
     replay_dir.mkdir()
     short = params.model_copy(update={"runtime": params.runtime.model_copy(update={"max_decisions": 12})})
-    _sim_trial(trial, PolicySpec(PolicyName.EXPERT), short, replay_dir)
+    sim_trials([trial], PolicySpec(PolicyName.EXPERT), short, replay_dir)
     replay = json.loads((replay_dir / "unseen-esophagus-900.json").read_text())
     assert _decisions(replay) == _decisions(log)[:12], "deterministic given the seed"
 
@@ -309,7 +311,7 @@ def test_reference_policies_run_seen_trials_from_the_entrance_pose(tmp_path, pol
     for trial in (first, first, again):
         out = tmp_path / f"run{len(logs)}"
         out.mkdir()
-        summary = _sim_trial(trial, PolicySpec(policy), params, out)
+        (summary,) = sim_trials([trial], PolicySpec(policy), params, out)
         assert summary["set"] == "seen" and not summary["success"]
         logs.append(json.loads((out / f"{trial.trial_id}.json").read_text()))
     log = logs[0]
@@ -349,3 +351,27 @@ def test_robot_trial_cli_refuses_what_cannot_run():
     assert done.exit_code == 1 and "simulator's ground truth" in done.output
     done = CliRunner().invoke(app, ["robot-trial", "--policy", "stenovla"])
     assert done.exit_code == 1 and "--checkpoint" in done.output
+
+
+def test_stenovla_trials_in_lockstep_decide_as_they_do_one_at_a_time(tmp_path):
+    """Two trials (one per organ) side by side, their decisions batched through the tiny
+    StenoVLA-3D, give each trial the decisions it gets alone."""
+    params = _short(_small(load_params("params.yaml")), 5)
+    decode = params.train.decode.model_copy(update={"max_new_tokens": 64})
+    params = params.model_copy(update={"train": params.train.model_copy(update={"decode": decode})})
+    model = build_tiny_vla(tmp_path / "vla", tiny_params(), [synthetic_episode("ep", 6, seed=1)])
+    policy = PolicySpec(PolicyName.STENOVLA, save_checkpoint(model, tmp_path / "ckpt"))
+    trials = [seen_trials(params)[0], unseen_trials(params)[-1]]
+    assert [t.phantom.organ for t in trials] == [Organ.ESOPHAGUS, Organ.COLON]
+    together, alone = tmp_path / "together", tmp_path / "alone"
+    together.mkdir(), alone.mkdir()
+    batched = sim_trials(trials, policy, params, together)
+    single = [summary for trial in trials for summary in sim_trials([trial], policy, params, alone)]
+    assert [s["trial_id"] for s in batched] == [s["trial_id"] for s in single] == [t.trial_id for t in trials]
+    for trial in trials:
+        logs = [json.loads((out / f"{trial.trial_id}.json").read_text()) for out in (together, alone)]
+        assert len(logs[0]["decisions"]) == 5 and logs[0]["report"] == logs[1]["report"]
+        for a, b in zip(*(_decisions(log) for log in logs)):
+            pa, pb = a.pop("report_probabilities"), b.pop("report_probabilities")
+            assert a == b, (trial.trial_id, a["step"])
+            assert pa == pytest.approx(pb, abs=1e-5), "the batch's float rounding only"

@@ -41,6 +41,16 @@ class MemoryState:
             torch.zeros(batch, len(LESIONS), device=device),
         )
 
+    @classmethod
+    def cat(cls, states: list[MemoryState]) -> MemoryState:
+        """The states' rows as one batch, in order."""
+        return cls(*(torch.cat([getattr(s, f) for s in states]) for f in ("h", "slots", "presence")))
+
+    def row(self, index: int) -> MemoryState:
+        """Row ``index`` as a batch of one."""
+        rows = slice(index, index + 1)
+        return MemoryState(self.h[rows], self.slots[rows], self.presence[rows])
+
     def detach(self) -> MemoryState:
         """The same values cut from the graph (a chunk boundary)."""
         return MemoryState(self.h.detach(), self.slots.detach(), self.presence.detach())

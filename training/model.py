@@ -205,9 +205,11 @@ class StenoVLA3D(nn.Module):
 
     @torch.no_grad()
     def generate(self, encoded: Encoded, residual: Tensor, decode: DecodeParams, min_new_tokens: int = 0) -> Tensor:
-        """Greedy new token ids (B, <= max_new_tokens) with the residual added before the LM head;
-        ``decode.constrained``: only well-formed outputs (training/constrained.py). A forced
-        length (``min_new_tokens`` > 0, for timing) decodes unconstrained."""
+        """Greedy new token ids (B, <= max_new_tokens; a row that ended early is padded after its
+        end-of-turn token) with the residual added before the LM head; the batch's prompts are
+        decoded left-padded. ``decode.constrained``: only well-formed outputs
+        (training/constrained.py). A forced length (``min_new_tokens`` > 0, for timing) decodes
+        unconstrained."""
         head = self.causal_lm.lm_head
 
         def condition(module: nn.Module, args: tuple[Tensor, ...]) -> tuple[Tensor, ...]:
@@ -219,10 +221,11 @@ class StenoVLA3D(nn.Module):
             if self._constraint_data is None:
                 self._constraint_data = tokenizer_data(tokenizer)
             processors.append(SixFieldConstraint(tokenizer, self._constraint_data, decode.max_new_tokens))
+        inputs = encoded.left_padded().inputs
         handle = head.register_forward_pre_hook(condition)
         try:
             out = self.backbone.generate(
-                **encoded.inputs,
+                **inputs,
                 max_new_tokens=decode.max_new_tokens,
                 min_new_tokens=min_new_tokens,
                 do_sample=False,
@@ -233,4 +236,4 @@ class StenoVLA3D(nn.Module):
             )
         finally:
             handle.remove()
-        return out[:, encoded.inputs["input_ids"].shape[1] :]
+        return out[:, inputs["input_ids"].shape[1] :]

@@ -11,6 +11,8 @@ never used (the prompt says geometry is unavailable, v_g = 0, no shape logits).
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -54,34 +56,82 @@ class StenoVLAPolicy:
         return self.model.spec.prompt.history
 
     def reset(self) -> None:
-        self.state = MemoryState.zeros(1, self.model.spec.heads.memory_dim, self.device)
-        self.last_opening_shape_logits: Tensor | None = None  # (5,) over OPENING_SHAPE_CLASSES, None without geometry
-        self.last_new_tokens = 0
+        """Clear every slot's memory: a new episode (or a new set of episodes decided in lockstep)."""
+        self.slots: dict[int, Slot] = {}
 
-    def inputs(self, observation: Observation) -> tuple[Encoded, Tensor, Tensor]:
-        """The encoded prompt, z_g (1, 256) and v_g (1,) of ``observation``."""
+    def _slot(self, key: int) -> Slot:
+        if key not in self.slots:
+            self.slots[key] = Slot(MemoryState.zeros(1, self.model.spec.heads.memory_dim, self.device))
+        return self.slots[key]
+
+    @property
+    def state(self) -> MemoryState:
+        """The memory after the last ``decide`` (slot 0)."""
+        return self._slot(0).state
+
+    @property
+    def last_opening_shape_logits(self) -> Tensor | None:
+        """(5,) over OPENING_SHAPE_CLASSES after the last ``decide``; None without geometry."""
+        return self._slot(0).opening_shape_logits
+
+    @property
+    def last_new_tokens(self) -> int:
+        return self._slot(0).new_tokens
+
+    def inputs(self, observations: Sequence[Observation]) -> tuple[Encoded, Tensor, Tensor]:
+        """The encoded prompts (right-padded), z_g (B, 256) and v_g (B,) of ``observations``."""
         spec = self.model.spec
-        current = torch.from_numpy(observation.image).permute(2, 0, 1)
-        past = [torch.from_numpy(frame).permute(2, 0, 1) for frame in observation.history]
-        frames = torch.stack([*pad_history(past, current, spec.prompt.history), current])
-        frames = resize(frames, spec.prompt.image_size)
-        geometry = spec.ablation.geometry_fusion and observation.geometry_available and observation.clip is not None
-        state = observation.reconstruction_state if spec.controller_state else None
-        text = prompt_text(observation.instruction, spec.prompt.history, state, geometry)
-        encoded = encode(self.model.processor, [chat_text(self.model.processor, text, len(frames))], list(frames))
-        available = torch.tensor([geometry], device=self.device)
-        clips = torch.from_numpy(observation.clip)[None] if geometry else torch.zeros(0)
-        return encoded.to(self.device), self.model.geometry(clips, available), available
+        texts, images, clips, available = [], [], [], []
+        for observation in observations:
+            current = torch.from_numpy(observation.image).permute(2, 0, 1)
+            past = [torch.from_numpy(frame).permute(2, 0, 1) for frame in observation.history]
+            frames = torch.stack([*pad_history(past, current, spec.prompt.history), current])
+            images.extend(resize(frames, spec.prompt.image_size))
+            geometry = spec.ablation.geometry_fusion and observation.geometry_available and observation.clip is not None
+            state = observation.reconstruction_state if spec.controller_state else None
+            text = prompt_text(observation.instruction, spec.prompt.history, state, geometry)
+            texts.append(chat_text(self.model.processor, text, len(frames)))
+            available.append(geometry)
+            if geometry:
+                clips.append(torch.from_numpy(observation.clip))
+        encoded = encode(self.model.processor, texts, images)
+        mask = torch.tensor(available, device=self.device)
+        stacked = torch.stack(clips) if clips else torch.zeros(0)
+        return encoded.to(self.device), self.model.geometry(stacked, mask), mask
+
+    def decide(self, observation: Observation) -> PolicyDecision:
+        return self.decide_batch({0: observation})[0]
 
     @torch.no_grad()
-    def decide(self, observation: Observation) -> PolicyDecision:
-        encoded, z_g, available = self.inputs(observation)
+    def decide_batch(self, observations: Mapping[int, Observation]) -> dict[int, PolicyDecision]:
+        """One decision per slot (an episode's key), the prompts through the model as one batch;
+        each slot keeps its own memory, zeros at its first decision after ``reset``. Greedy
+        decoding gives each row the text it gets alone (up to float rounding of the padded batch)."""
+        keys = list(observations)
+        encoded, z_g, available = self.inputs([observations[key] for key in keys])
         out = self.model.decision_pass(encoded, z_g, available)
-        self.state = self.model.memory.step(out.features, self.state).state
-        probabilities = torch.sigmoid(self.model.report(self.state))[0].tolist()
-        shape = self.model.shape
-        self.last_opening_shape_logits = shape(z_g)[0] if shape is not None and bool(available) else None
+        slots = [self._slot(key) for key in keys]
+        state = self.model.memory.step(out.features, MemoryState.cat([slot.state for slot in slots])).state
+        probabilities = torch.sigmoid(self.model.report(state)).tolist()
+        shape = self.model.shape(z_g) if self.model.shape is not None else None
         ids = self.model.generate(encoded, out.residual, self.decode, self.min_new_tokens)
-        self.last_new_tokens = ids.shape[1]
-        text = self.model.processor.tokenizer.decode(ids[0], skip_special_tokens=True)
-        return PolicyDecision(text=text, report_probabilities=dict(zip(LESIONS, probabilities)))
+        tokenizer = self.model.processor.tokenizer
+        decisions = {}
+        for row, (key, slot) in enumerate(zip(keys, slots)):
+            slot.state = state.row(row)
+            slot.opening_shape_logits = shape[row] if shape is not None and bool(available[row]) else None
+            tokens = ids[row].tolist()
+            eos = tokenizer.eos_token_id
+            slot.new_tokens = tokens.index(eos) + 1 if eos in tokens else len(tokens)  # the batch pads after it
+            text = tokenizer.decode(tokens[: slot.new_tokens], skip_special_tokens=True)
+            decisions[key] = PolicyDecision(text=text, report_probabilities=dict(zip(LESIONS, probabilities[row])))
+        return decisions
+
+
+@dataclass
+class Slot:
+    """One episode's memory and what its last decision left, in a policy deciding several at once."""
+
+    state: MemoryState
+    opening_shape_logits: Tensor | None = None
+    new_tokens: int = 0

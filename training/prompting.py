@@ -116,6 +116,17 @@ class Encoded:
             None if self.token_weights is None else self.token_weights.to(device),
         )
 
+    def left_padded(self) -> Encoded:
+        """The prompts with their padding moved to the left (what batched generation needs), no targets."""
+        mask = self.inputs["attention_mask"]
+        width = mask.shape[1]
+        shift = width - self.prompt_lengths
+        order = (torch.arange(width, device=mask.device)[None] - shift[:, None]) % width
+        moved = {name: self.inputs[name] for name in ("pixel_values", "image_grid_thw")}
+        for name in ("input_ids", "attention_mask", "mm_token_type_ids"):
+            moved[name] = torch.gather(self.inputs[name], 1, order)
+        return Encoded(moved, self.prompt_lengths)
+
 
 def encode(
     processor: ProcessorMixin,

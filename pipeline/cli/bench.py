@@ -91,3 +91,20 @@ def policy(
         label = f"{checkpoint} ({policy.model.spec.backbone.checkpoint})"
     for line in bench_policy(policy, p, label):
         typer.echo(line)
+
+
+@bench_app.command("trials")
+def trials(
+    checkpoint: Path = typer.Option(Path("models/stage2"), help="a StenoVLA-3D checkpoint"),
+    count: int = typer.Option(4, "--trials", min=1, help="the first trials of the protocol to run"),
+    out: Path = typer.Option(Path("build/bench-trials"), help="where the trials' logs and videos go"),
+    params: Path = PARAMS,
+) -> None:
+    """Wall time of simulated StenoVLA-3D trials one at a time and in lockstep (one batch), one process."""
+    from pipeline.config import load_params
+    from pipeline.tools.bench_trials import bench_trials
+
+    if not (checkpoint / "config.json").is_file():
+        fail(f"{checkpoint}: not a StenoVLA-3D checkpoint (train it with dvc repro train)")
+    for line in bench_trials(load_params(params), checkpoint, count, out):
+        typer.echo(line)

@@ -15,9 +15,8 @@ through ``parse_output``: a malformed field counts as wrong.
 
 from __future__ import annotations
 
-import time
 from collections import defaultdict
-from collections.abc import Iterator, Sequence
+from collections.abc import Generator, Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,7 +25,8 @@ from pipeline.rules.geometry import GeometryClock
 from pipeline.rules.output_format import ParsedOutput, parse_output
 from pipeline.rules.reconstruction import executed_state
 from pipeline.rules.report import EpisodeReport
-from pipeline.runtime.policy import Observation, Policy
+from pipeline.runtime.lockstep import lockstep, one_at_a_time
+from pipeline.runtime.policy import BatchPolicy, Observation, Policy, PolicyDecision
 from schemas.split import SplitDecision
 from schemas.vocab import ORIGINAL, ReconstructionState
 from training.dataset import EndoCausalDataset
@@ -63,11 +63,13 @@ def episode_decisions(dataset: EndoCausalDataset) -> Iterator[tuple[str, list[Sp
         yield episode_id, sorted(by_episode[episode_id], key=lambda d: d.frame_index)
 
 
-def evaluate_episode(
-    policy: Policy, dataset: EndoCausalDataset, episode_id: str, decisions: Sequence[SplitDecision]
-) -> OpenLoopEpisode:
-    """Replay one recorded episode through ``policy`` (reset first) and collect its results."""
-    policy.reset()
+Replay = Generator[Observation, tuple[PolicyDecision, float], OpenLoopEpisode]
+
+
+def replay_episode(dataset: EndoCausalDataset, episode_id: str, decisions: Sequence[SplitDecision]) -> Replay:
+    """One recorded episode's replay: yields each decision's observation, takes the policy's
+    answer and its seconds back, returns the episode's results (the policy's memory is the
+    caller's: reset it first)."""
     state = ReconstructionState.OFF
     clock = GeometryClock(dataset.geometry)  # the rule the dataset's labels were built with
     frames: list[np.ndarray] = []
@@ -87,9 +89,7 @@ def evaluate_episode(
             geometry_available=clip is not None,
             clip=clip,
         )
-        start = time.perf_counter()
-        decision = policy.decide(observation)
-        latency = time.perf_counter() - start
+        decision, latency = yield observation
         parsed = parse_output(decision.text)
         probabilities = decision.report_probabilities
         steps.append(OpenLoopStep(episode_id, d.step, d, parsed, latency))
@@ -101,3 +101,22 @@ def evaluate_episode(
     episode = dataset.episodes[episode_id]
     predicted = EpisodeReport.predicted(probabilities, (s.parsed.opening_shape for s in steps))
     return OpenLoopEpisode(episode_id, tuple(steps), EpisodeReport.target(episode), predicted)
+
+
+def evaluate_episode(
+    policy: Policy, dataset: EndoCausalDataset, episode_id: str, decisions: Sequence[SplitDecision]
+) -> OpenLoopEpisode:
+    """Replay one recorded episode through ``policy`` (reset first) and collect its results."""
+    policy.reset()
+    return lockstep({0: replay_episode(dataset, episode_id, decisions)}, one_at_a_time(policy.decide))[0]
+
+
+def evaluate_lockstep(
+    policy: BatchPolicy, dataset: EndoCausalDataset, episodes: Sequence[tuple[str, Sequence[SplitDecision]]]
+) -> list[OpenLoopEpisode]:
+    """Replay ``episodes`` side by side, each round's decisions answered in one batch
+    (``policy.decide_batch``), each episode with its own memory; the results in order."""
+    policy.reset()
+    replays = {i: replay_episode(dataset, episode_id, decisions) for i, (episode_id, decisions) in enumerate(episodes)}
+    results = lockstep(replays, policy.decide_batch)
+    return [results[i] for i in range(len(episodes))]

@@ -25,7 +25,6 @@ report is the last decision's memory heads at 0.5 and the last valid opening sha
 
 from __future__ import annotations
 
-import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -40,7 +39,8 @@ from pipeline.rules.output_format import parse_output
 from pipeline.rules.reconstruction import executed_state
 from pipeline.rules.report import EpisodeReport
 from pipeline.runtime.geometry_worker import GeometryWorker
-from pipeline.runtime.policy import Observation, Policy
+from pipeline.runtime.lockstep import Episode, lockstep, one_at_a_time
+from pipeline.runtime.policy import Observation, Policy, PolicyDecision
 from schemas.errors import EndoCausalError
 from schemas.vocab import (
     LesionClass,
@@ -168,6 +168,18 @@ def run_episode(
     """Drive one episode to its end (see the module doc); ``on_frame`` sees every frame with
     the latest decision (a video or a live view)."""
     policy.reset()
+    return lockstep({0: episode(camera, actuator, worker, settings, on_frame)}, one_at_a_time(policy.decide))[0]
+
+
+def episode(
+    camera: Camera,
+    actuator: Actuator,
+    worker: GeometryWorker,
+    settings: LoopSettings,
+    on_frame: FrameCallback | None = None,
+) -> Episode[EpisodeResult]:
+    """The episode of :func:`run_episode` as a lockstep episode (pipeline/runtime/lockstep.py): it
+    yields each decision's observation and is sent the policy's answer and its seconds."""
     state = ReconstructionState.OFF
     decisions: list[DecisionRecord] = []
     history: deque[np.ndarray] = deque(maxlen=settings.history)
@@ -181,7 +193,14 @@ def run_episode(
                     end = EpisodeEnd.MAX_DECISIONS
                     break
                 actuator.hold()
-                record = _decide(policy, worker, settings, frame, image, tuple(history), state)
+                step = frame // settings.stride + 1
+                worker.poll(step)
+                clip = worker.clip()
+                observation = Observation(
+                    step, frame, image, tuple(history), settings.instruction, state, clip is not None, clip
+                )
+                decision, seconds = yield observation
+                record = _record(decision, seconds, observation, worker)
                 decisions.append(record)
                 history.append(image)
                 state = record.reconstruction_state
@@ -203,33 +222,23 @@ def run_episode(
     return EpisodeResult(decisions, frame, end, report, list(worker.requests), list(worker.seconds))
 
 
-def _decide(
-    policy: Policy,
-    worker: GeometryWorker,
-    settings: LoopSettings,
-    frame: int,
-    image: np.ndarray,
-    history: tuple[np.ndarray, ...],
-    state: ReconstructionState,
+def _record(
+    decision: PolicyDecision, seconds: float, observation: Observation, worker: GeometryWorker
 ) -> DecisionRecord:
-    step = frame // settings.stride + 1
-    worker.poll(step)
-    clip = worker.clip()
-    observation = Observation(step, frame, image, history, settings.instruction, state, clip is not None, clip)
-    start = time.perf_counter()
-    decision = policy.decide(observation)
-    seconds = time.perf_counter() - start
+    """The policy's answer parsed and executed: the reconstruction state follows the parsed
+    navigation state (opening or closing the worker's interval), the worker may get a request."""
+    frame, state = observation.frame_index, observation.reconstruction_state
     parsed = parse_output(decision.text)
     new_state = executed_state(state, parsed.navigation_state) if parsed.navigation_state else state
     if new_state is not state:
         if new_state is ReconstructionState.ON:
             worker.begin_interval(frame)
-            worker.offer(frame, image)
+            worker.offer(frame, observation.image)
         else:
             worker.end_interval()
-    submitted = worker.maybe_submit(step, frame)
+    submitted = worker.maybe_submit(observation.step, frame)
     return DecisionRecord(
-        step=step,
+        step=observation.step,
         frame_index=frame,
         text=decision.text,
         problems=parsed.problems,
@@ -240,7 +249,7 @@ def _decide(
         opening_shape=parsed.opening_shape,
         reconstruction_action=parsed.reconstruction_action,
         reconstruction_state=new_state,
-        geometry_available=clip is not None,
+        geometry_available=observation.geometry_available,
         geometry_submitted=submitted,
         report_probabilities=dict(decision.report_probabilities),
         policy_seconds=seconds,

@@ -7,8 +7,9 @@ policy sees one ``Observation`` per decision and answers with the generated text
 
 from __future__ import annotations
 
+from collections.abc import Hashable, Mapping
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, TypeVar, runtime_checkable
 
 import numpy as np
 
@@ -45,3 +46,14 @@ class Policy(Protocol):
     def reset(self) -> None: ...
 
     def decide(self, observation: Observation) -> PolicyDecision: ...
+
+
+K = TypeVar("K", bound=Hashable)
+
+
+@runtime_checkable
+class BatchPolicy(Policy, Protocol):
+    """A policy that also answers several episodes' observations at once, each episode (key) with
+    its own memory since the last ``reset`` (pipeline/runtime/lockstep.py)."""
+
+    def decide_batch(self, observations: Mapping[K, Observation]) -> Mapping[K, PolicyDecision]: ...

@@ -14,9 +14,9 @@ from typing import Any
 from tqdm import tqdm
 
 from pipeline.config import EvaluateParams
-from pipeline.evaluation.open_loop import OpenLoopEpisode, episode_decisions, evaluate_episode
+from pipeline.evaluation.open_loop import OpenLoopEpisode, episode_decisions, evaluate_episode, evaluate_lockstep
 from pipeline.evaluation.scores import confusion_rows, per_state_rows, prediction_rows, scores
-from pipeline.runtime.policy import Policy
+from pipeline.runtime.policy import BatchPolicy, Policy
 from schemas.atomic import atomic_path
 from schemas.errors import EndoCausalError
 from schemas.vocab import Split
@@ -28,17 +28,25 @@ class EvaluationError(EndoCausalError, ValueError):
     """Nothing to evaluate: the split has no recorded episode."""
 
 
-def evaluate(policy: Policy, root: Path, split: Split, history: int) -> list[OpenLoopEpisode]:
+def evaluate(policy: Policy, root: Path, split: Split, history: int, lockstep: int = 1) -> list[OpenLoopEpisode]:
     """Open-loop results of every episode of ``split`` in the assembled dataset at ``root``, each observation
-    showing at most ``history`` previous decision frames."""
+    showing at most ``history`` previous decision frames; a batching policy replays ``lockstep``
+    episodes side by side (the same results as one at a time, faster)."""
     dataset = EndoCausalDataset(root, split, history=history)
     episodes = list(episode_decisions(dataset))
     if not episodes:
         raise EvaluationError(f"{root}: the {split.value} split has no recorded episode to evaluate (evaluate.split)")
-    return [
-        evaluate_episode(policy, dataset, episode_id, decisions)
-        for episode_id, decisions in tqdm(episodes, desc=f"evaluate {policy.name}", unit="episode")
-    ]
+    size = lockstep if isinstance(policy, BatchPolicy) else 1
+    results: list[OpenLoopEpisode] = []
+    with tqdm(total=len(episodes), desc=f"evaluate {policy.name}", unit="episode") as progress:
+        for first in range(0, len(episodes), size):
+            group = episodes[first : first + size]
+            if isinstance(policy, BatchPolicy):
+                results.extend(evaluate_lockstep(policy, dataset, group))
+            else:
+                results.extend(evaluate_episode(policy, dataset, *episode) for episode in group)
+            progress.update(len(group))
+    return results
 
 
 def write_evaluation(
@@ -76,6 +84,6 @@ def evaluate_checkpoint(
     from training.policy import StenoVLAPolicy
 
     policy = StenoVLAPolicy.from_checkpoint(checkpoint, train)
-    results = evaluate(policy, root, evaluation.split, history=policy.history)
+    results = evaluate(policy, root, evaluation.split, policy.history, evaluation.lockstep)
     scores = write_evaluation(results, out, metrics, reasoning_trained=policy.model.spec.ablation.reasoning)
     return policy.name, scores

@@ -24,6 +24,7 @@ from __future__ import annotations
 import functools
 import json
 import os
+from contextlib import ExitStack
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -36,11 +37,14 @@ from pipeline.core.executor import map_episodes
 from pipeline.core.video import VIDEO_FOURCC
 from pipeline.evaluation.table_i import trial_table
 from pipeline.evaluation.trials import TrialError, TrialSpec, judge_trial, report_dict, trial_metrics, trial_specs
+from pipeline.phantom.camera import TipState
 from pipeline.phantom.episode import phantom_simulator
+from pipeline.phantom.simulator import PhantomSimulator
 from pipeline.pointmaps import load_estimator
 from pipeline.runtime.geometry_worker import GeometryWorker
-from pipeline.runtime.loop import DecisionRecord, EpisodeResult, LoopSettings, run_episode
-from pipeline.runtime.policy import Policy
+from pipeline.runtime.lockstep import lockstep
+from pipeline.runtime.loop import DecisionRecord, EpisodeResult, LoopSettings, episode, run_episode
+from pipeline.runtime.policy import BatchPolicy, Policy
 from pipeline.runtime.sim_backend import FrameTruth, SimActuator, SimCamera
 from schemas.atomic import atomic_path
 from schemas.records import Intrinsics
@@ -155,26 +159,59 @@ def _run_log(result: EpisodeResult, truth: dict[int, FrameTruth] | None) -> dict
     }
 
 
-def _sim_trial(trial: TrialSpec, policy: PolicySpec, params: Params, out_dir: Path) -> dict[str, Any]:
-    """Run and judge one simulated trial; write its log and video; return its summary."""
-    spec = trial.phantom
-    sim = phantom_simulator(spec, params, trial.motion_seed)
-    camera, actuator, start = SimCamera(sim, params.labels.stride), SimActuator(sim), sim.state
-    c = sim.scene.camera
-    worker = _worker(params, Intrinsics(fx=c.fx, fy=c.fy, cx=c.cx, cy=c.cy), hardware_timing=False)
-    video = TrialVideo(out_dir / f"{trial.trial_id}.mp4", params.sample.fps, c.width, c.height)
-    try:
-        result = run_episode(
-            camera,
-            actuator,
-            load_policy(policy, camera, params, trial.trial_id),
-            worker,
-            LoopSettings.from_params(params),
-            on_frame=video.frame,
-        )
-    finally:
-        video.close()
-    verdict = judge_trial(result, camera.truth, sim.anatomy, params.labels.min_visible_px)
+@dataclass
+class _SimTrial:
+    """One simulated trial's simulator, camera, actuator, geometry worker and video."""
+
+    trial: TrialSpec
+    sim: PhantomSimulator
+    camera: SimCamera
+    worker: GeometryWorker
+    video: TrialVideo
+
+    @classmethod
+    def open(cls, trial: TrialSpec, params: Params, out_dir: Path) -> _SimTrial:
+        sim = phantom_simulator(trial.phantom, params, trial.motion_seed)
+        c = sim.scene.camera
+        worker = _worker(params, Intrinsics(fx=c.fx, fy=c.fy, cx=c.cx, cy=c.cy), hardware_timing=False)
+        video = TrialVideo(out_dir / f"{trial.trial_id}.mp4", params.sample.fps, c.width, c.height)
+        return cls(trial, sim, SimCamera(sim, params.labels.stride), worker, video)
+
+
+def sim_trials(trials: list[TrialSpec], policy: PolicySpec, params: Params, out_dir: Path) -> list[dict[str, Any]]:
+    """Run a group of simulated trials in lockstep (pipeline/runtime/lockstep.py), each round's
+    decisions in one batch when the policy batches (StenoVLA-3D), else each trial's own policy
+    in turn; judge each, write its log and video; return their summaries in order."""
+    with ExitStack() as stack:
+        runs = []
+        for trial in trials:
+            run = _SimTrial.open(trial, params, out_dir)
+            stack.callback(run.video.close)
+            runs.append(run)
+        starts = [run.sim.state for run in runs]
+        agents = [load_policy(policy, run.camera, params, run.trial.trial_id) for run in runs]
+        for agent in agents:
+            agent.reset()
+        shared = agents[0]
+        if isinstance(shared, BatchPolicy) and all(agent is shared for agent in agents):
+            decide = shared.decide_batch
+        else:
+            decide = lambda observations: {i: agents[i].decide(o) for i, o in observations.items()}  # noqa: E731
+        settings = LoopSettings.from_params(params)
+        episodes = {
+            i: episode(run.camera, SimActuator(run.sim), run.worker, settings, on_frame=run.video.frame)
+            for i, run in enumerate(runs)
+        }
+        results = lockstep(episodes, decide)
+    return [_judged(run, starts[i], results[i], policy, params, out_dir) for i, run in enumerate(runs)]
+
+
+def _judged(
+    run: _SimTrial, start: TipState, result: EpisodeResult, policy: PolicySpec, params: Params, out_dir: Path
+) -> dict[str, Any]:
+    """Judge one trial, write its log; its summary."""
+    trial, spec, sim = run.trial, run.trial.phantom, run.sim
+    verdict = judge_trial(result, run.camera.truth, sim.anatomy, params.labels.min_visible_px)
     summary = {"trial_id": trial.trial_id, "set": trial.trial_set.value, "organ": spec.organ.value}
     log = {
         **summary,
@@ -190,7 +227,7 @@ def _sim_trial(trial: TrialSpec, policy: PolicySpec, params: Params, out_dir: Pa
             "stenosis_mm": {"entry": sim.anatomy.stenosis.entry_mm, "exit": sim.anatomy.stenosis.exit_mm},
         },
         **verdict.as_dict(),
-        **_run_log(result, {t.frame_index: t for t in camera.truth}),
+        **_run_log(result, {t.frame_index: t for t in run.camera.truth}),
     }
     with atomic_path(out_dir / f"{trial.trial_id}.json") as tmp:
         tmp.write_text(json.dumps(log, indent=1) + "\n")
@@ -200,6 +237,16 @@ def _sim_trial(trial: TrialSpec, policy: PolicySpec, params: Params, out_dir: Pa
         "primary_cause": verdict.primary_cause.value if verdict.primary_cause else None,
         **_latency(result),
     }
+
+
+def trial_groups(trials: list[TrialSpec], policy: PolicySpec, params: Params) -> list[list[TrialSpec]]:
+    """The trials in the groups that run in lockstep: StenoVLA-3D's in groups of at most
+    ``robot_trial.lockstep`` spread evenly over the executor's workers; a rule-based
+    policy's one by one (nothing to batch)."""
+    if policy.name is not PolicyName.STENOVLA:
+        return [[trial] for trial in trials]
+    size = min(params.robot_trial.lockstep, -(-len(trials) // max(1, params.executor.workers)))
+    return [trials[i : i + size] for i in range(0, len(trials), max(1, size))]
 
 
 def _recipe(policy: PolicySpec) -> str | None:
@@ -218,8 +265,9 @@ def robot_trial(
     loop_metrics = json.loads(open_loop.read_text()) if open_loop is not None else None
     with atomic_path(out_dir) as tmp:
         tmp.mkdir(parents=True)
-        run = functools.partial(_sim_trial, policy=policy, params=params, out_dir=tmp)
-        trials = list(map_episodes(run, trial_specs(params), params.executor, desc="robot-trial"))
+        run = functools.partial(sim_trials, policy=policy, params=params, out_dir=tmp)
+        groups = trial_groups(trial_specs(params), policy, params)
+        trials = [t for group in map_episodes(run, groups, params.executor, desc="robot-trial") for t in group]
         metrics = trial_metrics(policy.name, trials, loop_metrics, _recipe(policy))
         (tmp / "table.md").write_text(trial_table(metrics))
     metrics_path.parent.mkdir(parents=True, exist_ok=True)
