@@ -990,6 +990,7 @@ stages:
       - pipeline/cli/__init__.py
       - pipeline/cli/app.py
       - pipeline/cli/stages.py
+      - pipeline/evaluation/ablation_table.py
       - pipeline/evaluation/table_i.py
       - pipeline/stages/results.py
       - schemas/atomic.py

@@ -134,3 +134,28 @@ def dvc_deps(
     if problems:
         fail(f"{len(problems)} stale code dep(s) in {root / 'dvc.yaml'} (fix with: endocausal dvc-deps --write)")
     typer.echo("dvc-deps: every stage's deps cover the code it runs")
+
+
+@app.command("results-ablation", rich_help_panel=PANEL)
+def results_ablation(
+    exp_show: Path = typer.Option(None, help="what `dvc exp show --json` printed (default: run it here)"),
+    out: Path = typer.Option(Path("reports/table_ablation.md"), help="the Markdown table"),
+) -> None:
+    """The ablation table (one row per train.ablation setting) from the DVC experiments, beside the paper's rows.
+
+    Run the experiments first, e.g. `dvc exp run --queue -S train.ablation.reasoning=false`
+    (one per switch), then `dvc queue start`."""
+    import subprocess
+
+    from pipeline.stages.results import write_ablation_table
+
+    if exp_show is not None:
+        if not exp_show.is_file():
+            fail(f"--exp-show {exp_show}: no such file")
+        text, source = exp_show.read_text(), str(exp_show)
+    else:
+        done = subprocess.run(["dvc", "exp", "show", "--json"], capture_output=True, text=True)
+        if done.returncode:
+            fail(f"dvc exp show --json failed: {done.stderr.strip()[-500:]}")
+        text, source = done.stdout, "dvc exp show --json"
+    typer.echo(write_ablation_table(text, source, out), nl=False)

@@ -15,8 +15,8 @@ from typing import Any
 
 PAPER_ROW = {"semantic": 95.2, "action": 83.4, "esophag": 88.9, "colon": 77.8, "avg": 86.3}  # SPEC §5
 PAPER_LATENCY = "VLA 25.2 s, DA3 3.63 s per job (RTX A6000, KV cache off)"  # SPEC §5
-_COLUMNS = ("semantic", "action", "esophag", "colon", "avg")
-_HEADERS = ("Semantic", "Action", "Esophag.", "Colon.", "Avg.")
+COLUMNS = ("semantic", "action", "esophag", "colon", "avg")
+HEADERS = ("Semantic", "Action", "Esophag.", "Colon.", "Avg.")
 _SUCCESS = ("esophag", "colon", "avg")
 _SETS = ("seen", "unseen")
 _CAUSES = ("detection", "reasoning", "navigation", "reporting")
@@ -31,7 +31,7 @@ _FOOTNOTE = (
 _PAPER_NOTE = " The paper's row is from its physical robot, for comparison only."
 
 
-def _cells(row: Mapping[str, float | None], columns: Sequence[str] = _COLUMNS) -> list[str]:
+def score_cells(row: Mapping[str, float | None], columns: Sequence[str] = COLUMNS) -> list[str]:
     """The row's scores (%) to one decimal, ``--`` where not evaluated."""
     return ["--" if row[c] is None else f"{row[c]:.1f}" for c in columns]
 
@@ -42,11 +42,11 @@ def _method(metrics: Mapping[str, Any]) -> str:
     return f"{metrics['policy']}, {recipe} recipe" if recipe else metrics["policy"]
 
 
-def _line(cells: Sequence[str]) -> str:
+def md_row(cells: Sequence[str]) -> str:
     return "| " + " | ".join(cells) + " |"
 
 
-def _rule(columns: int) -> str:
+def md_rule(columns: int) -> str:
     return "|" + "---|" * columns
 
 
@@ -61,31 +61,31 @@ def _latency(metrics: Mapping[str, Any]) -> str:
 
 def _generalisation(trial_metrics: Sequence[Mapping[str, Any]], label: str) -> list[str]:
     """The unseen-phantom success of each policy."""
-    lines = [_line([label, "Esophag.", "Colon.", "Avg.", "trials per procedure"]), _rule(5)]
+    lines = [md_row([label, "Esophag.", "Colon.", "Avg.", "trials per procedure"]), md_rule(5)]
     for m in trial_metrics:
         n = m["unseen"]["trials_per_procedure"]
-        lines.append(_line([m["policy"], *_cells(m["generalisation"], _SUCCESS), str(n)]))
+        lines.append(md_row([m["policy"], *score_cells(m["generalisation"], _SUCCESS), str(n)]))
     return lines
 
 
 def _failures(metrics: Mapping[str, Any]) -> list[str]:
     """Failed trials by primary cause, per set and procedure."""
-    lines = [_line(["Set", "Procedure", "trials", "success (%)", *_CAUSES]), _rule(4 + len(_CAUSES))]
+    lines = [md_row(["Set", "Procedure", "trials", "success (%)", *_CAUSES]), md_rule(4 + len(_CAUSES))]
     for trial_set in _SETS:
         m = metrics[trial_set]
         for organ, rate in m["success"].items():
             causes = [str(m["failures"][organ][c]) for c in _CAUSES]
             success = "--" if rate is None else f"{rate:.1f}"
-            lines.append(_line([trial_set, organ, str(m["trials_per_procedure"]), success, *causes]))
+            lines.append(md_row([trial_set, organ, str(m["trials_per_procedure"]), success, *causes]))
     return lines
 
 
 def trial_table(metrics: Mapping[str, Any]) -> str:
     """One policy's Table I row under the paper's header, its generalisation row, and its failures by cause."""
     lines = [
-        _line(["Policy", *_HEADERS, "trials per procedure"]),
-        _rule(7),
-        _line([_method(metrics), *_cells(metrics["table_i"]), str(metrics["seen"]["trials_per_procedure"])]),
+        md_row(["Policy", *HEADERS, "trials per procedure"]),
+        md_rule(7),
+        md_row([_method(metrics), *score_cells(metrics["table_i"]), str(metrics["seen"]["trials_per_procedure"])]),
         "",
         *_generalisation([metrics], "Generalisation (unseen phantoms)"),
         "",
@@ -98,13 +98,13 @@ def results_table(trial_metrics: Sequence[Mapping[str, Any]]) -> str:
     """Table I (the paper's row, then one row per policy with its trial count and latency) and the
     generalisation table (each policy on the unseen phantoms), with the footnote saying which is which."""
     lines = [
-        _line(["Method", *_HEADERS, "trials per procedure", "latency per decision"]),
-        _rule(8),
-        _line(["StenoVLA-3D (paper, physical robot)", *_cells(PAPER_ROW), "36", PAPER_LATENCY]),
+        md_row(["Method", *HEADERS, "trials per procedure", "latency per decision"]),
+        md_rule(8),
+        md_row(["StenoVLA-3D (paper, physical robot)", *score_cells(PAPER_ROW), "36", PAPER_LATENCY]),
     ]
     for m in trial_metrics:
-        cells = _cells(m["table_i"])
+        cells = score_cells(m["table_i"])
         n = str(m["seen"]["trials_per_procedure"])
-        lines.append(_line([f"{_method(m)} (simulated phantom)", *cells, n, _latency(m)]))
+        lines.append(md_row([f"{_method(m)} (simulated phantom)", *cells, n, _latency(m)]))
     lines += ["", *_generalisation(trial_metrics, "Generalisation (unseen phantoms)")]
     return "\n".join(lines) + "\n\n" + _FOOTNOTE + _PAPER_NOTE + "\n"

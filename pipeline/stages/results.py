@@ -1,7 +1,9 @@
-"""Table I of the paper, from the stages' metrics: one row per policy (Semantic, Action, Esophag., Colon., Avg.).
+"""The paper's tables from the stages' metrics.
 
-Reads each ``metrics/robot_trial_<policy>.json`` and writes them side by side with the paper's
-reference row (``pipeline.evaluation.table_i``).
+Table I: one row per policy (Semantic, Action, Esophag., Colon., Avg.) from each
+``metrics/robot_trial_<policy>.json``, beside the paper's reference row
+(``pipeline.evaluation.table_i``). The ablation table: one row per ``train.ablation`` setting
+from the DVC experiments (``dvc exp show --json``; ``pipeline.evaluation.ablation_table``).
 """
 
 from __future__ import annotations
@@ -10,13 +12,14 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 
+from pipeline.evaluation.ablation_table import ablation_table
 from pipeline.evaluation.table_i import results_table
 from schemas.atomic import atomic_path
 from schemas.errors import EndoCausalError
 
 
 class ResultsError(EndoCausalError, ValueError):
-    """A robot-trial metrics file cannot be read."""
+    """A robot-trial metrics file or the experiments' listing cannot be read."""
 
 
 def write_results(metrics_paths: Sequence[Path], out: Path) -> str:
@@ -28,6 +31,22 @@ def write_results(metrics_paths: Sequence[Path], out: Path) -> str:
         except (OSError, json.JSONDecodeError) as exc:
             raise ResultsError(f"{path}: cannot read robot-trial metrics: {exc}") from exc
     table = results_table(metrics)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(out) as tmp:
+        tmp.write_text(table)
+    return table
+
+
+def write_ablation_table(exp_show: str, source: str, out: Path) -> str:
+    """The ablation table of the experiments in ``exp_show`` (the text ``dvc exp show --json`` printed,
+    read from ``source``) written to ``out``; returns it."""
+    try:
+        experiments = json.loads(exp_show)
+    except json.JSONDecodeError as exc:
+        raise ResultsError(f"{source}: not the JSON of dvc exp show --json: {exc}") from exc
+    if not isinstance(experiments, list):
+        raise ResultsError(f"{source}: expected the list dvc exp show --json prints, got {type(experiments).__name__}")
+    table = ablation_table(experiments)
     out.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(out) as tmp:
         tmp.write_text(table)

@@ -1,0 +1,80 @@
+"""The ablation table gathered from `dvc exp show --json` of experiments it did not create.
+
+tests/data/dvc_exp_show_ablation.json is what DVC 3.67 printed for a toy project queued with
+one `dvc exp run --queue -S train.ablation.<switch>=false` per switch (then `dvc queue start`):
+its stage wrote metrics/robot_trial_stenovla.json with made-up Table I rows (semantic null
+without reasoning, which DVC leaves out of its JSON).
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from pipeline.cli import app
+from pipeline.evaluation.ablation_table import ablation_runs, ablation_table
+from pipeline.stages.results import ResultsError, write_ablation_table
+
+EXP_SHOW = Path(__file__).parent / "data/dvc_exp_show_ablation.json"
+
+
+def _experiments() -> list[dict]:
+    return json.loads(EXP_SHOW.read_text())
+
+
+def test_each_setting_is_read_from_the_experiment_that_ran_it():
+    runs = ablation_runs(_experiments())
+    assert set(runs) == {(), ("reasoning",), ("persistent_memory",), ("temporal_memory",), ("geometry_fusion",)}
+    assert runs[()].name == "master", "the committed baseline, not the workspace"
+    assert runs[("reasoning",)].name == "no-reasoning" and runs[("reasoning",)].row["semantic"] is None
+    expected = {"semantic": 80.0, "action": 75.0, "esophag": 0.0, "colon": 40.0, "avg": 1.0}
+    assert runs[("geometry_fusion",)].row == expected
+
+
+def test_the_table_lists_the_paper_order_then_the_paper_rows():
+    table = ablation_table(_experiments())
+    ours, paper = table.split("\n\n")[:2]
+    methods = [line.split(" | ")[0].lstrip("| ") for line in ours.splitlines()[2:]]
+    assert methods == [
+        "w/o reasoning",
+        "w/o persistent memory",
+        "w/o temporal memory",
+        "w/o geometry fusion",
+        "StenoVLA-3D",
+    ]
+    assert "| w/o reasoning | -- | 75.0 | 50.0 | 40.0 | 1.0 | no-reasoning |" in ours
+    assert "| w/o reasoning | -- | 56.5 | 47.2 | 41.7 | 48.5 |" in paper
+    assert "| StenoVLA-3D | 95.2 | 83.4 | 88.9 | 77.8 | 86.3 |" in paper
+
+
+def test_a_missing_switch_says_how_to_run_it_and_the_newest_rerun_wins():
+    experiments = _experiments()
+    groups = experiments[1]["experiments"]
+    rerun = copy.deepcopy(next(g for g in groups if g["revs"][0]["name"] == "no-temporal_memory"))
+    rerun["revs"][0]["name"] = "no-temporal_memory-again"
+    rerun["revs"][0]["data"]["timestamp"] = "2099-01-01T00:00:00"
+    rerun["revs"][0]["data"]["metrics"]["metrics/robot_trial_stenovla.json"]["data"]["table_i"]["action"] = 12.5
+    groups.append(rerun)
+    experiments[1]["experiments"] = [g for g in groups if g["revs"][0]["name"] != "no-persistent_memory"]
+    table = ablation_table(experiments)
+    assert "| w/o persistent memory | not run | not run | not run | not run | not run | " in table
+    assert "`dvc exp run -S train.ablation.persistent_memory=false`" in table
+    assert "| w/o temporal memory | 80.0 | 12.5 | 50.0 | 40.0 | 1.0 | no-temporal_memory-again |" in table
+
+
+def test_the_command_writes_the_table_and_names_a_bad_listing(tmp_path):
+    out = tmp_path / "reports/table_ablation.md"
+    done = CliRunner().invoke(app, ["results-ablation", "--exp-show", str(EXP_SHOW), "--out", str(out)])
+    assert done.exit_code == 0, done.output
+    assert out.read_text() == ablation_table(_experiments()) == done.output
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    with pytest.raises(ResultsError, match="bad.json: not the JSON of dvc exp show"):
+        write_ablation_table(bad.read_text(), str(bad), out)
+    done = CliRunner().invoke(app, ["results-ablation", "--exp-show", str(bad), "--out", str(out)])
+    assert done.exit_code == 1 and "bad.json" in done.output
+    assert out.read_text() == ablation_table(_experiments()), "nothing overwritten"
