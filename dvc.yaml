@@ -602,7 +602,19 @@ stages:
         - pipeline/phantom/teleop.py
         - pipeline/pointmaps/__init__.py
         - pipeline/pointmaps/photometric.py
-        - pipeline/rules
+        - pipeline/rules/__init__.py
+        - pipeline/rules/action.py
+        - pipeline/rules/geometry.py
+        - pipeline/rules/lesion_memory.py
+        - pipeline/rules/motor_command.py
+        - pipeline/rules/opening_shape.py
+        - pipeline/rules/output_format.py
+        - pipeline/rules/point_map_pack.py
+        - pipeline/rules/reasoning.py
+        - pipeline/rules/reconstruction.py
+        - pipeline/rules/report.py
+        - pipeline/rules/safety.py
+        - pipeline/rules/timeline.py
         - pipeline/runtime
         - pipeline/stages/robot_trial.py
         - schemas/arrow.py
@@ -665,7 +677,19 @@ stages:
       - pipeline/core/dataset_layout.py
       - pipeline/core/labelling.py
       - pipeline/core/video.py
-      - pipeline/rules
+      - pipeline/rules/__init__.py
+      - pipeline/rules/action.py
+      - pipeline/rules/geometry.py
+      - pipeline/rules/lesion_memory.py
+      - pipeline/rules/motor_command.py
+      - pipeline/rules/opening_shape.py
+      - pipeline/rules/output_format.py
+      - pipeline/rules/point_map_pack.py
+      - pipeline/rules/reasoning.py
+      - pipeline/rules/reconstruction.py
+      - pipeline/rules/report.py
+      - pipeline/rules/safety.py
+      - pipeline/rules/timeline.py
       - pipeline/runtime/config.py
       - pipeline/stages/build_backbone.py
       - schemas/arrow.py
@@ -784,7 +808,19 @@ stages:
         - pipeline/core/dataset_layout.py
         - pipeline/core/labelling.py
         - pipeline/core/video.py
-        - pipeline/rules
+        - pipeline/rules/__init__.py
+        - pipeline/rules/action.py
+        - pipeline/rules/geometry.py
+        - pipeline/rules/lesion_memory.py
+        - pipeline/rules/motor_command.py
+        - pipeline/rules/opening_shape.py
+        - pipeline/rules/output_format.py
+        - pipeline/rules/point_map_pack.py
+        - pipeline/rules/reasoning.py
+        - pipeline/rules/reconstruction.py
+        - pipeline/rules/report.py
+        - pipeline/rules/safety.py
+        - pipeline/rules/timeline.py
         - pipeline/runtime/config.py
         - pipeline/stages/train.py
         - schemas/arrow.py
@@ -859,7 +895,19 @@ stages:
       - pipeline/core/video.py
       - pipeline/evaluation/open_loop.py
       - pipeline/evaluation/scores.py
-      - pipeline/rules
+      - pipeline/rules/__init__.py
+      - pipeline/rules/action.py
+      - pipeline/rules/geometry.py
+      - pipeline/rules/lesion_memory.py
+      - pipeline/rules/motor_command.py
+      - pipeline/rules/opening_shape.py
+      - pipeline/rules/output_format.py
+      - pipeline/rules/point_map_pack.py
+      - pipeline/rules/reasoning.py
+      - pipeline/rules/reconstruction.py
+      - pipeline/rules/report.py
+      - pipeline/rules/safety.py
+      - pipeline/rules/timeline.py
       - pipeline/runtime/config.py
       - pipeline/runtime/lockstep.py
       - pipeline/runtime/policy.py
@@ -897,6 +945,120 @@ stages:
       - metrics/evaluate_stenovla.json:
           cache: false
 
+  train_continuous:
+    desc: "The continuous-action baseline (the paper's pi0.5 row): a CNN regressing the motor command from the train.prompt frames; deadband tau chosen on the validation split"
+    cmd: endocausal train-continuous --params params.yaml --data data/endocausal --out models/continuous --metrics metrics/train_continuous.json
+    deps:
+      - data/endocausal/tables
+      - data/endocausal/frames
+      - data/endocausal/meta
+      - pipeline/cli/__init__.py
+      - pipeline/cli/app.py
+      - pipeline/cli/stages.py
+      - pipeline/config.py
+      - pipeline/config_base.py
+      - pipeline/core/augment.py
+      - pipeline/core/dataset_layout.py
+      - pipeline/core/labelling.py
+      - pipeline/core/video.py
+      - pipeline/rules/__init__.py
+      - pipeline/rules/action.py
+      - pipeline/rules/continuous_action.py
+      - pipeline/rules/geometry.py
+      - pipeline/rules/lesion_memory.py
+      - pipeline/rules/motor_command.py
+      - pipeline/rules/opening_shape.py
+      - pipeline/rules/point_map_pack.py
+      - pipeline/rules/reasoning.py
+      - pipeline/rules/reconstruction.py
+      - pipeline/rules/report.py
+      - pipeline/rules/safety.py
+      - pipeline/rules/timeline.py
+      - pipeline/runtime/config.py
+      - pipeline/runtime/policy.py
+      - pipeline/stages/train_continuous.py
+      - schemas/arrow.py
+      - schemas/atomic.py
+      - schemas/augment.py
+      - schemas/dataset.py
+      - schemas/errors.py
+      - schemas/pointmaps.py
+      - schemas/records.py
+      - schemas/split.py
+      - schemas/tables.py
+      - schemas/vocab.py
+      - training/config.py
+      - training/continuous.py
+      - training/dataset.py
+      - training/errors.py
+      - training/frames.py
+    params:
+      - train.seed
+      - train.prompt
+      - train.continuous
+    outs:
+      - models/continuous
+    metrics:
+      - metrics/train_continuous.json:
+          cache: false
+
+  evaluate_continuous:
+    desc: "Open-loop evaluation of the continuous baseline on the recorded test episodes (SPEC 4): Action (its commands mapped by the deadband-cosine rule); Semantic --"
+    cmd: endocausal evaluate-continuous --params params.yaml --checkpoint models/continuous --dataset data/endocausal --out reports/evaluation/continuous --metrics metrics/evaluate_continuous.json
+    deps:
+      - models/continuous
+      - data/endocausal/tables
+      - data/endocausal/frames
+      - data/endocausal/meta
+      - pipeline/cli/__init__.py
+      - pipeline/cli/app.py
+      - pipeline/cli/stages.py
+      - pipeline/config.py
+      - pipeline/config_base.py
+      - pipeline/core/augment.py
+      - pipeline/core/dataset_layout.py
+      - pipeline/core/labelling.py
+      - pipeline/core/video.py
+      - pipeline/evaluation/open_loop.py
+      - pipeline/evaluation/scores.py
+      - pipeline/rules
+      - pipeline/runtime/config.py
+      - pipeline/runtime/lockstep.py
+      - pipeline/runtime/policy.py
+      - pipeline/stages/evaluate.py
+      - pipeline/stages/evaluate_continuous.py
+      - schemas/arrow.py
+      - schemas/atomic.py
+      - schemas/augment.py
+      - schemas/dataset.py
+      - schemas/errors.py
+      - schemas/pointmaps.py
+      - schemas/records.py
+      - schemas/split.py
+      - schemas/tables.py
+      - schemas/vocab.py
+      - training/checkpoint.py
+      - training/config.py
+      - training/constrained.py
+      - training/continuous.py
+      - training/dataset.py
+      - training/device.py
+      - training/errors.py
+      - training/frames.py
+      - training/fusion.py
+      - training/memory.py
+      - training/model.py
+      - training/pointmap_encoder.py
+      - training/policy.py
+      - training/prompting.py
+    params:
+      - evaluate
+    outs:
+      - reports/evaluation/continuous
+    metrics:
+      - metrics/evaluate_continuous.json:
+          cache: false
+
   robot_trial_stenovla:
     desc: "Closed-loop trials of the trained StenoVLA-3D in the phantom simulator, as robot_trial@expert, with its open-loop scores in the Table I row"
     cmd: endocausal robot-trial --policy stenovla --checkpoint models/stage2 --backend sim --params params.yaml --open-loop metrics/evaluate_stenovla.json --out reports/robot_trial/stenovla --metrics metrics/robot_trial_stenovla.json
@@ -929,7 +1091,19 @@ stages:
       - pipeline/phantom/teleop.py
       - pipeline/pointmaps/__init__.py
       - pipeline/pointmaps/photometric.py
-      - pipeline/rules
+      - pipeline/rules/__init__.py
+      - pipeline/rules/action.py
+      - pipeline/rules/geometry.py
+      - pipeline/rules/lesion_memory.py
+      - pipeline/rules/motor_command.py
+      - pipeline/rules/opening_shape.py
+      - pipeline/rules/output_format.py
+      - pipeline/rules/point_map_pack.py
+      - pipeline/rules/reasoning.py
+      - pipeline/rules/reconstruction.py
+      - pipeline/rules/report.py
+      - pipeline/rules/safety.py
+      - pipeline/rules/timeline.py
       - pipeline/runtime
       - pipeline/stages/robot_trial.py
       - schemas/arrow.py
@@ -981,8 +1155,9 @@ stages:
 
   results:
     desc: Table I of every policy (Semantic, Action, Esophag., Colon., Avg.) beside the paper's row, with per-decision latency, and each policy's success on unseen phantoms (generalisation)
-    cmd: endocausal results metrics/robot_trial_stenovla.json metrics/robot_trial_expert.json metrics/robot_trial_forward.json metrics/robot_trial_random.json --out reports/table_i.md
+    cmd: endocausal results metrics/robot_trial_stenovla.json metrics/robot_trial_expert.json metrics/robot_trial_forward.json metrics/robot_trial_random.json --open-loop continuous=metrics/evaluate_continuous.json --out reports/table_i.md
     deps:
+      - metrics/evaluate_continuous.json
       - metrics/robot_trial_stenovla.json
       - metrics/robot_trial_expert.json
       - metrics/robot_trial_forward.json

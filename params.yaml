@@ -338,6 +338,13 @@ train:                    # StenoVLA-3D (SPEC §4 Training; training/): endocaus
     temporal_memory: true # false: no GRU, h_k = 0 for the lesion head, slots and report; history frames stay in the prompt
     persistent_memory: true   # false: no lesion slots / write head, s = p = 0 (no write loss); the report reads h_K
     geometry_fusion: true # false: v_g = 0 always (no residual, no shape head or loss); o_k target `not observable`
+  continuous:             # the continuous-action baseline (Table I's pi0.5 row): a CNN regressing the motor command
+    channels: [16, 32, 64]  # stride-2 3x3 convs over the train.prompt frames (history + current, stacked)
+    epochs: 8
+    lr: 0.001
+    batch_size: 32
+    deadbands: [0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6, 0.65, 0.7, 0.75, 0.8, 0.85, 0.9, 0.95, 1.0]
+                            # tau candidates: a command shorter than tau is stop; chosen on the validation split
 
 runtime:                  # the closed loop (pipeline/runtime): a decision every labels.stride frames of the camera
   history: 4              # previous decision frames in each observation

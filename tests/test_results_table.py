@@ -60,3 +60,17 @@ def test_an_unreadable_metrics_file_is_named(tmp_path):
     with pytest.raises(ValueError, match="missing.json"):
         write_results([tmp_path / "missing.json"], tmp_path / "table.md")
     assert not (tmp_path / "table.md").exists()
+
+
+def test_a_policy_scored_open_loop_only_gets_a_row_without_trials(tmp_path):
+    trials = tmp_path / "expert.json"
+    trials.write_text(json.dumps(_metrics("expert", None, 100.0, 100.0)))
+    evaluation = tmp_path / "evaluate_continuous.json"
+    evaluation.write_text(json.dumps({"semantic": None, "action": 42.25, "latency_s": {"mean": 0.0021, "p95": 0.003}}))
+    table = write_results([trials], tmp_path / "table_i.md", {"continuous": evaluation})
+    row = "| continuous (open loop only) | -- | 42.2 | -- | -- | 42.2 | -- | decision 0.002 s (open loop) |"
+    assert row in table.splitlines()
+    assert "| continuous |" not in table, "no generalisation row: it ran no trials"
+    assert "can neither name lesions nor report" in table
+    with pytest.raises(ValueError, match="gone.json: cannot read open-loop metrics"):
+        write_results([trials], tmp_path / "t.md", {"continuous": tmp_path / "gone.json"})

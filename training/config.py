@@ -172,6 +172,21 @@ class AblationParams(Section):
     )
 
 
+class ContinuousParams(Section):
+    """The continuous-action baseline (the paper's treatment of pi0.5; training/continuous.py): a small
+    CNN regressing the four-motor command from the same frames StenoVLA-3D sees (train.prompt)."""
+
+    channels: tuple[int, ...] = Field((16, 32, 64), min_length=1, description="widths of its stride-2 3x3 convs")
+    epochs: int = Field(8, ge=1)
+    lr: float = Field(1e-3, gt=0)
+    batch_size: int = Field(32, ge=1)
+    deadbands: tuple[float, ...] = Field(
+        tuple(round(0.05 * i, 2) for i in range(1, 21)),
+        min_length=1,
+        description="deadband tau candidates (command length below it: stop), chosen on the validation split",
+    )
+
+
 class TrainParams(Section):
     """StenoVLA-3D (SPEC §4 Training; training/)."""
 
@@ -234,3 +249,4 @@ class TrainParams(Section):
     decode: DecodeParams = DecodeParams()
     latency: LatencyParams = LatencyParams()
     ablation: AblationParams = AblationParams()
+    continuous: ContinuousParams = ContinuousParams()

@@ -22,10 +22,10 @@ from pipeline.runtime.policy import Observation, PolicyDecision
 from training.checkpoint import load_checkpoint
 from training.config import DecodeParams, TrainParams
 from training.device import resolve_device
-from training.frames import resize
+from training.frames import decision_frames
 from training.memory import LESIONS, MemoryState
 from training.model import StenoVLA3D
-from training.prompting import Encoded, chat_text, encode, pad_history, prompt_text
+from training.prompting import Encoded, chat_text, encode, prompt_text
 
 
 class StenoVLAPolicy:
@@ -80,17 +80,14 @@ class StenoVLAPolicy:
 
     def inputs(self, observations: Sequence[Observation]) -> tuple[Encoded, Tensor, Tensor]:
         """The encoded prompts (right-padded), z_g (B, 256) and v_g (B,) of ``observations``."""
-        spec = self.model.spec
+        spec, prompt = self.model.spec, self.model.spec.prompt
         texts, images, clips, available = [], [], [], []
         for observation in observations:
-            current = torch.from_numpy(observation.image).permute(2, 0, 1)
-            past = [torch.from_numpy(frame).permute(2, 0, 1) for frame in observation.history]
-            frames = torch.stack([*pad_history(past, current, spec.prompt.history), current])
-            images.extend(resize(frames, spec.prompt.image_size))
+            images.extend(decision_frames(observation.image, observation.history, prompt.history, prompt.image_size))
             geometry = spec.ablation.geometry_fusion and observation.geometry_available and observation.clip is not None
             state = observation.reconstruction_state if spec.controller_state else None
-            text = prompt_text(observation.instruction, spec.prompt.history, state, geometry)
-            texts.append(chat_text(self.model.processor, text, len(frames)))
+            text = prompt_text(observation.instruction, prompt.history, state, geometry)
+            texts.append(chat_text(self.model.processor, text, prompt.history + 1))
             available.append(geometry)
             if geometry:
                 clips.append(torch.from_numpy(observation.clip))

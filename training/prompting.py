@@ -50,13 +50,6 @@ def chat_text(processor: ProcessorMixin, text: str, images: int) -> str:
     )
 
 
-def pad_history(frames: Sequence[Tensor], current: Tensor, history: int) -> list[Tensor]:
-    """The last ``history`` frames, the earliest repeated at the start (the current one when there are none)."""
-    previous = list(frames)[-history:] if history else []
-    pad = previous[0] if previous else current
-    return [pad] * (history - len(previous)) + previous
-
-
 def decision_output(sample: dict, geometry: bool, reasoning: bool = True) -> DecisionOutput:
     """The six target fields of a loader sample; ``o_k`` is ``not observable`` when geometry is not used.
 

@@ -362,6 +362,25 @@ def train(
     typer.echo(f"stage {stage}: last-epoch mean losses: {losses} -> {out}")
 
 
+@app.command("train-continuous", rich_help_panel=PANEL)
+def train_continuous(
+    data: Path = _path("the assembled dataset"),
+    out: Path = _path("checkpoint directory (replaced)"),
+    metrics: Path = _path("DVC metrics JSON"),
+    params: Path = PARAMS,
+) -> None:
+    """Train the continuous-action baseline (a CNN regressing the motor command; the paper's pi0.5 row)."""
+    from pipeline.config import load_params
+    from pipeline.stages.train_continuous import train_continuous_stage
+
+    m = train_continuous_stage(data, out, metrics, load_params(params).train)
+    split = m["tau_split"]
+    typer.echo(
+        f"continuous baseline: last-epoch MSE {m['loss']['mse']:.4f}, deadband tau {m['tau']} "
+        f"(chosen on {split}: action {m[f'{split}_action']:.1f} %) -> {out}"
+    )
+
+
 @app.command(rich_help_panel=PANEL)
 def evaluate(
     checkpoint: Path = _path("a trained StenoVLA-3D checkpoint directory"),
@@ -376,9 +395,30 @@ def evaluate(
 
     p = load_params(params)
     name, scores = evaluate_checkpoint(checkpoint, root, out, metrics, p.train, p.evaluate)
+    _echo_scores(name, scores, p.evaluate.split.value, metrics)
+
+
+@app.command("evaluate-continuous", rich_help_panel=PANEL)
+def evaluate_continuous(
+    checkpoint: Path = _path("a continuous-baseline checkpoint directory (train-continuous)"),
+    root: Path = _path("the assembled dataset", "--dataset"),
+    out: Path = _path("plots and predictions (replaced)"),
+    metrics: Path = _path("DVC metrics JSON"),
+    params: Path = PARAMS,
+) -> None:
+    """Open-loop evaluation of the continuous baseline on the recorded episodes of evaluate.split: Action."""
+    from pipeline.config import load_params
+    from pipeline.stages.evaluate_continuous import evaluate_continuous_checkpoint
+
+    p = load_params(params)
+    name, scores = evaluate_continuous_checkpoint(checkpoint, root, out, metrics, p.evaluate)
+    _echo_scores(name, scores, p.evaluate.split.value, metrics)
+
+
+def _echo_scores(name: str, scores: dict, split: str, metrics: Path) -> None:
     semantic = "--" if scores["semantic"] is None else f"{scores['semantic']:.1f} %"
     typer.echo(
-        f"evaluate {name} ({p.evaluate.split.value}, {scores['episodes']} episodes, {scores['decisions']} "
+        f"evaluate {name} ({split}, {scores['episodes']} episodes, {scores['decisions']} "
         f"decisions): semantic {semantic}, action {scores['action']:.1f} %, "
         f"report {scores['report']:.1f} % -> {metrics}"
     )
@@ -388,8 +428,17 @@ def evaluate(
 def results(
     metrics: list[Path] = typer.Argument(..., help="metrics/robot_trial_<policy>.json, one per policy"),
     out: Path = _path("the Markdown table"),
+    open_loop: list[str] = typer.Option(
+        [], "--open-loop", help="NAME=metrics/evaluate_<policy>.json: a policy scored open loop only (repeatable)"
+    ),
 ) -> None:
     """Table I (Semantic, Action, Esophag., Colon., Avg.) of every policy, beside the paper's row."""
     from pipeline.stages.results import write_results
 
-    typer.echo(write_results(metrics, out), nl=False)
+    named = {}
+    for item in open_loop:
+        name, sep, path = item.partition("=")
+        if not sep or not name or not path:
+            fail(f"--open-loop {item!r}: expected NAME=PATH")
+        named[name] = Path(path)
+    typer.echo(write_results(metrics, out, named), nl=False)

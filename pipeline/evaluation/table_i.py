@@ -29,6 +29,16 @@ _FOOTNOTE = (
     "reports none)."
 )
 _PAPER_NOTE = " The paper's row is from its physical robot, for comparison only."
+_OPEN_LOOP_NOTE = (
+    " A row 'open loop only' is a policy without language (the continuous baseline, the paper's pi0.5 "
+    "treatment): no trials, since it can neither name lesions nor report, which the trial criteria ask."
+)
+
+
+def row_average(row: Mapping[str, float | None]) -> float | None:
+    """The paper's unweighted mean of the metrics a row has."""
+    scored = [v for v in row.values() if v is not None]
+    return round(sum(scored) / len(scored), 2) if scored else None
 
 
 def score_cells(row: Mapping[str, float | None], columns: Sequence[str] = COLUMNS) -> list[str]:
@@ -94,9 +104,12 @@ def trial_table(metrics: Mapping[str, Any]) -> str:
     return "\n".join(lines) + "\n\n" + _FOOTNOTE + "\n"
 
 
-def results_table(trial_metrics: Sequence[Mapping[str, Any]]) -> str:
-    """Table I (the paper's row, then one row per policy with its trial count and latency) and the
-    generalisation table (each policy on the unseen phantoms), with the footnote saying which is which."""
+def results_table(
+    trial_metrics: Sequence[Mapping[str, Any]], open_loop: Sequence[tuple[str, Mapping[str, Any]]] = ()
+) -> str:
+    """Table I (the paper's row, then one row per policy with its trial count and latency, then the
+    policies scored open loop only, from their evaluation metrics) and the generalisation table (each
+    policy with trials on the unseen phantoms), with the footnote saying which is which."""
     lines = [
         md_row(["Method", *HEADERS, "trials per procedure", "latency per decision"]),
         md_rule(8),
@@ -106,5 +119,10 @@ def results_table(trial_metrics: Sequence[Mapping[str, Any]]) -> str:
         cells = score_cells(m["table_i"])
         n = str(m["seen"]["trials_per_procedure"])
         lines.append(md_row([f"{_method(m)} (simulated phantom)", *cells, n, _latency(m)]))
+    for name, m in open_loop:
+        row = {"semantic": m["semantic"], "action": m["action"], "esophag": None, "colon": None}
+        latency = f"decision {m['latency_s']['mean']:.3f} s (open loop)"
+        lines.append(md_row([f"{name} (open loop only)", *score_cells(row | {"avg": row_average(row)}), "--", latency]))
     lines += ["", *_generalisation(trial_metrics, "Generalisation (unseen phantoms)")]
-    return "\n".join(lines) + "\n\n" + _FOOTNOTE + _PAPER_NOTE + "\n"
+    note = _OPEN_LOOP_NOTE if open_loop else ""
+    return "\n".join(lines) + "\n\n" + _FOOTNOTE + note + _PAPER_NOTE + "\n"

@@ -43,6 +43,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.config import Params
+from pipeline.evaluation.table_i import row_average
 from pipeline.phantom.anatomy import Anatomy
 from pipeline.phantom.episode import RecordingSpec
 from pipeline.phantom.recordings import recording_specs
@@ -267,12 +268,6 @@ def _set_metrics(trials: list[dict[str, Any]]) -> dict[str, Any]:
     return {"trials_per_procedure": len(trials) // len(PROCEDURES), "success": success, "failures": failures}
 
 
-def _avg(row: dict[str, float | None]) -> float | None:
-    """The paper's unweighted mean of the metrics a row has."""
-    scored = [v for v in row.values() if v is not None]
-    return round(sum(scored) / len(scored), 2) if scored else None
-
-
 def trial_metrics(
     policy: PolicyName, trials: list[dict[str, Any]], open_loop: dict[str, Any] | None, recipe: str | None = None
 ) -> dict[str, Any]:
@@ -295,8 +290,8 @@ def trial_metrics(
         "policy": policy.value,
         "recipe": recipe,
         **sets,
-        "table_i": row | {"avg": _avg(row)},
-        "generalisation": generalisation | {"avg": _avg(generalisation)},
+        "table_i": row | {"avg": row_average(row)},
+        "generalisation": generalisation | {"avg": row_average(generalisation)},
         "latency_s": {
             "policy": _mean_std([s for t in trials for s in t["policy_s"]]),
             "geometry": _mean_std([s for t in trials for s in t["geometry_s"]]),

@@ -9,8 +9,9 @@ from the DVC experiments (``dvc exp show --json``; ``pipeline.evaluation.ablatio
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 from pipeline.evaluation.ablation_table import ablation_table
 from pipeline.evaluation.table_i import results_table
@@ -22,15 +23,19 @@ class ResultsError(EndoCausalError, ValueError):
     """A robot-trial metrics file or the experiments' listing cannot be read."""
 
 
-def write_results(metrics_paths: Sequence[Path], out: Path) -> str:
-    """Read each policy's robot-trial metrics and write the table to ``out``; returns it."""
-    metrics = []
-    for path in metrics_paths:
-        try:
-            metrics.append(json.loads(path.read_text()))
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ResultsError(f"{path}: cannot read robot-trial metrics: {exc}") from exc
-    table = results_table(metrics)
+def _read(path: Path, what: str) -> dict[str, Any]:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ResultsError(f"{path}: cannot read {what}: {exc}") from exc
+
+
+def write_results(metrics_paths: Sequence[Path], out: Path, open_loop: Mapping[str, Path] | None = None) -> str:
+    """Read each policy's robot-trial metrics (and the evaluation metrics of the policies scored open
+    loop only, by name) and write the table to ``out``; returns it."""
+    metrics = [_read(path, "robot-trial metrics") for path in metrics_paths]
+    evaluated = [(name, _read(path, "open-loop metrics")) for name, path in (open_loop or {}).items()]
+    table = results_table(metrics, evaluated)
     out.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(out) as tmp:
         tmp.write_text(table)
