@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from pipeline.config import load_params
-from pipeline.phantom.anatomy import DS_MM, build_anatomy, opening_profile
+from pipeline.phantom.anatomy import BEND_GAP_MM, DS_MM, build_anatomy, opening_profile
 from pipeline.phantom.camera import CameraModel, TipState, apply_motor_command, tip_pose
 from pipeline.phantom.render import FIRST_POLYP, LUMEN, LUMEN_DEPTH_RADII, STENOSIS, Scene, opening_plane_mm, render
 from pipeline.rules.motor_command import MOTOR_COMMANDS, motor_command
@@ -181,3 +181,15 @@ def test_lens_haze_changes_pixels_not_ground_truth():
     clear, fogged = render(scene, pose, 40.0, 1), render(scene, pose, 40.0, 1, haze=0.8)
     assert np.array_equal(clear.depth, fogged.depth) and np.array_equal(clear.instances, fogged.instances)
     assert cv2.Laplacian(fogged.rgb, cv2.CV_64F).var() < cv2.Laplacian(clear.rgb, cv2.CV_64F).var()
+
+
+@pytest.mark.parametrize("organ", list(Organ))
+def test_bends_are_separate_flexures(organ):
+    """No two bends overlap (their turns would add up to one compound bend beyond the organ's
+    range): straight lumen of at least BEND_GAP_MM between them, each angle within its range."""
+    op = getattr(PARAMS.phantom, organ.value)
+    for seed in range(40):
+        bends = sorted(_anatomy(organ, seed=seed).bends, key=lambda b: b.s_mm)
+        assert all(op.bend_angle_deg[0] <= b.angle_deg <= op.bend_angle_deg[1] for b in bends)
+        for a, b in zip(bends, bends[1:]):
+            assert b.s_mm - b.length_mm / 2 - (a.s_mm + a.length_mm / 2) >= BEND_GAP_MM - 1e-9, (organ, seed)

@@ -25,6 +25,7 @@ STENOSIS_AT = 0.58  # stenosis centre as a fraction of the phantom length
 SHOULDER_FRACTION = 0.6  # the narrowing's shoulders either side, as a fraction of the stenosis length
 MAX_THROAT_FRACTION = 0.92  # an (eccentric) opening stays inside this share of the normal radius
 BEND_KEEP_CLEAR_MM = 25.0  # no bend or occluding fold this near the entrance or the stenosis
+BEND_GAP_MM = 10.0  # bends are separate flexures: straight lumen at least this long between two
 FOLD_WIDTH_MM = (1.5, 3.0)  # an occluding fold's half-thickness along the lumen
 
 
@@ -234,20 +235,22 @@ def _smooth_noise(rng: np.random.Generator, shape: tuple[int, int], cells: tuple
 
 
 def draw_bends(op: OrganParams, stenosis_s: float, stenosis_length: float, rng: np.random.Generator) -> list[Bend]:
-    """The organ's bends, drawn from its ranges; none overlaps the start or the stenosis."""
+    """The organ's bends, drawn from its ranges; none overlaps the start, the stenosis or
+    another bend (overlapping bends would add up to one compound turn beyond the ranges)."""
     bends = []
+    keep_out = [_around(stenosis_s, stenosis_length / 2 + BEND_KEEP_CLEAR_MM)]
     for _ in range(int(rng.integers(op.bends[0], op.bends[1] + 1))):
         length = float(rng.uniform(*op.bend_length_mm))
         half = length / 2
-        keep_out = ((0.0, START_MM + BEND_KEEP_CLEAR_MM), _around(stenosis_s, stenosis_length / 2 + BEND_KEEP_CLEAR_MM))
-        lo, hi = half + keep_out[0][1], op.length_mm - half - 20.0
+        lo, hi = half + START_MM + BEND_KEEP_CLEAR_MM, op.length_mm - half - 20.0
         for _ in range(20):  # rejection: a centre whose span clears the keep-out zones
             centre = float(rng.uniform(lo, hi)) if hi > lo else lo
             span = (centre - half, centre + half)
-            if all(span[1] <= a or span[0] >= b for a, b in keep_out[1:]):
+            if all(span[1] <= a or span[0] >= b for a, b in keep_out):
                 break
         else:
             continue
+        keep_out.append(_around(centre, half + BEND_GAP_MM))
         bends.append(Bend(centre, length, float(rng.uniform(*op.bend_angle_deg)), float(rng.uniform(-np.pi, np.pi))))
     return bends
 
