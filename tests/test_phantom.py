@@ -186,10 +186,12 @@ def test_lens_haze_changes_pixels_not_ground_truth():
 @pytest.mark.parametrize("organ", list(Organ))
 def test_bends_are_separate_flexures(organ):
     """No two bends overlap (their turns would add up to one compound bend beyond the organ's
-    range): straight lumen of at least BEND_GAP_MM between them, each angle within its range."""
+    range): straight lumen of at least BEND_GAP_MM between them, each angle within its range,
+    and none so sharp that the centreline turns tighter than the lumen's radius."""
     op = getattr(PARAMS.phantom, organ.value)
     for seed in range(40):
         bends = sorted(_anatomy(organ, seed=seed).bends, key=lambda b: b.s_mm)
         assert all(op.bend_angle_deg[0] <= b.angle_deg <= op.bend_angle_deg[1] for b in bends)
+        assert all(b.length_mm / (2 * np.deg2rad(b.angle_deg)) >= op.radius_mm - 1e-9 for b in bends)
         for a, b in zip(bends, bends[1:]):
             assert b.s_mm - b.length_mm / 2 - (a.s_mm + a.length_mm / 2) >= BEND_GAP_MM - 1e-9, (organ, seed)

@@ -236,11 +236,13 @@ def _smooth_noise(rng: np.random.Generator, shape: tuple[int, int], cells: tuple
 
 def draw_bends(op: OrganParams, stenosis_s: float, stenosis_length: float, rng: np.random.Generator) -> list[Bend]:
     """The organ's bends, drawn from its ranges; none overlaps the start, the stenosis or
-    another bend (overlapping bends would add up to one compound turn beyond the ranges)."""
+    another bend (overlapping bends would add up to one compound turn beyond the ranges), and
+    none is so short that the lumen folds over itself (:func:`shortest_bend_mm`)."""
     bends = []
     keep_out = [_around(stenosis_s, stenosis_length / 2 + BEND_KEEP_CLEAR_MM)]
     for _ in range(int(rng.integers(op.bends[0], op.bends[1] + 1))):
-        length = float(rng.uniform(*op.bend_length_mm))
+        angle = float(rng.uniform(*op.bend_angle_deg))
+        length = max(float(rng.uniform(*op.bend_length_mm)), shortest_bend_mm(angle, op.radius_mm))
         half = length / 2
         lo, hi = half + START_MM + BEND_KEEP_CLEAR_MM, op.length_mm - half - 20.0
         for _ in range(20):  # rejection: a centre whose span clears the keep-out zones
@@ -251,8 +253,15 @@ def draw_bends(op: OrganParams, stenosis_s: float, stenosis_length: float, rng: 
         else:
             continue
         keep_out.append(_around(centre, half + BEND_GAP_MM))
-        bends.append(Bend(centre, length, float(rng.uniform(*op.bend_angle_deg)), float(rng.uniform(-np.pi, np.pi))))
+        bends.append(Bend(centre, length, angle, float(rng.uniform(-np.pi, np.pi))))
     return bends
+
+
+def shortest_bend_mm(angle_deg: float, radius_mm: float) -> float:
+    """The shortest arc over which a bend of ``angle_deg`` keeps the centreline's tightest radius
+    of curvature at least the lumen's radius (tighter, the inner wall would fold over itself): the
+    raised-cosine curvature peaks at twice its mean, angle / length."""
+    return 2.0 * np.deg2rad(angle_deg) * radius_mm
 
 
 def _around(centre: float, half: float) -> tuple[float, float]:
