@@ -62,6 +62,9 @@ phantom:
     drift_deg_per_mm: [0.1, 0.3]   # the advancing tip's heading drifts at a rate and in a direction drawn ...
     drift_stretch_mm: [10.0, 35.0] # ... per stretch of this many mm advanced (the shaft's loop settles anew)
     drift_walk_deg: 3.0           # and the heading random-walks: sd 3 deg per sqrt(mm) advanced
+    roll_drift_deg_per_mm: [1.5, 4.0]   # the view rolls as the shaft pushed in twists (loops, torque): a rate ...
+    roll_drift_stretch_mm: [10.0, 30.0] # ... and a sign, either way, drawn per stretch of this many mm of shaft
+    roll_walk_deg: 4.0            # and the roll random-walks: sd 4 deg per sqrt(mm) of shaft pushed in
     free_angle_deg: 25.0          # a forward push advances fully with the way ahead up to 25 deg off the tip's axis,
     stall_angle_deg: 50.0         # less and less beyond, and not at all from 50 deg (the tip pushes into the wall)
     lookahead_radii: 2.0          # the way ahead: the centreline two radii on

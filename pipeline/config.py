@@ -88,6 +88,15 @@ class TipParams(Section):
     drift_walk_deg: float = Field(
         3.0, ge=0, description="the heading's random walk while advancing: sd per square root of a mm"
     )
+    roll_drift_deg_per_mm: Range = Field(
+        (1.5, 4.0), description="the view's roll as the shaft pushed in twists: rate per stretch, either sign"
+    )
+    roll_drift_stretch_mm: Range = Field(
+        (10.0, 30.0), description="the roll drift's rate and sign hold for this much shaft pushed in, then change"
+    )
+    roll_walk_deg: float = Field(
+        4.0, ge=0, description="the roll's random walk while the shaft is pushed in: sd per square root of a mm"
+    )
     free_angle_deg: float = Field(25.0, ge=0, lt=90, description="the way ahead this far off the axis: full advance")
     stall_angle_deg: float = Field(50.0, gt=0, lt=90, description="the way ahead this far off the axis: no advance")
     lookahead_radii: float = Field(2.0, gt=0, description="the way ahead: the centreline this many radii on")

@@ -10,6 +10,7 @@ from pipeline.config import load_params
 from pipeline.phantom.anatomy import BEND_GAP_MM, DS_MM, build_anatomy, opening_profile
 from pipeline.phantom.camera import CameraModel, TipState, apply_motor_command, tip_pose
 from pipeline.phantom.render import FIRST_POLYP, LUMEN, LUMEN_DEPTH_RADII, STENOSIS, Scene, opening_plane_mm, render
+from pipeline.phantom.simulator import TipDrift
 from pipeline.rules.motor_command import MOTOR_COMMANDS, motor_command
 from schemas.vocab import OPENING_SHAPE_CLASSES, MotionAction, OpeningShape, Organ
 
@@ -172,6 +173,29 @@ def test_renders_are_deterministic_per_seed():
     assert np.array_equal(f1.rgb, f2.rgb) and np.array_equal(f1.depth, f2.depth)
     assert np.array_equal(f1.instances, f2.instances)
     assert not np.array_equal(f1.rgb, f3.rgb)
+
+
+def test_the_view_rolls_as_the_shaft_advances_and_the_bend_rolls_with_it():
+    """The roll drifts only while the tip advances, seeded by the motion seed; the bending
+    planes turn with the view, so a steering command still moves the image as the mapping says."""
+    tip = PARAMS.phantom.tip
+    drifts = [TipDrift(tip, 5), TipDrift(tip, 5), TipDrift(tip, 6)]
+    rolls = [np.cumsum([d.step(0.55)[2] for _ in range(400)]) for d in drifts]
+    assert np.array_equal(rolls[0], rolls[1]) and not np.array_equal(rolls[0], rolls[2])
+    assert np.ptp(rolls[0]) > 45.0, "over 220 mm the view turns well round"
+    assert TipDrift(tip, 5).step(0.0) == (0.0, 0.0, 0.0), "no advance, no drift"
+    still = TipDrift(tip.model_copy(update={"roll_drift_deg_per_mm": (0.0, 0.0), "roll_walk_deg": 0.0}), 5)
+    assert all(still.step(0.55)[2] == 0.0 for _ in range(50))
+    anatomy = _anatomy()
+    state = TipState(40.0, 10.0, 0.0, 30.0)
+    rolled = apply_motor_command(state, motor_command(MotionAction.STOP), anatomy, PARAMS.motors, 1.0, (0, 0, 200))
+    assert rolled.roll_deg == pytest.approx(-130.0) and (rolled.yaw_deg, rolled.pitch_deg) == (10.0, 0.0)
+    a, b = tip_pose(state, anatomy, PARAMS.motors), tip_pose(rolled, anatomy, PARAMS.motors)
+    bend, turn = np.deg2rad(10.0), np.deg2rad(160.0)
+    expected = np.cos(bend) ** 2 + np.sin(bend) ** 2 * np.cos(turn)
+    assert b.rotation[:, 2] @ a.rotation[:, 2] == pytest.approx(expected, abs=1e-6), "the tip turned about the shaft"
+    stalled = TipDrift(tip, 5)
+    assert stalled.step(0.0, 0.55)[:2] == (0.0, 0.0) and stalled.step(0.0, 0.55)[2] != 0.0, "a stalled push twists"
 
 
 def test_lens_haze_changes_pixels_not_ground_truth():

@@ -2,8 +2,8 @@
 
 The tip state is (s, yaw, pitch, roll): insertion depth along the lumen centreline, the
 bending angles relative to the lumen's local frame, and the roll of the view about the
-shaft (fixed for an episode: the bending planes turn with the camera, so ``right`` always
-moves the image right). Motor commands (the canonical mapping of
+shaft (drawn at the entrance, then drifting as the advancing shaft twists; the bending
+planes turn with the camera, so ``right`` always moves the image right). Motor commands (the canonical mapping of
 ``pipeline.rules.motor_command``) change that state; ``tip_pose`` turns it into a camera
 pose. Pushing forward advances the tip only as far as it points down the lumen
 (``advance_fraction``). Camera axes: x right, y down, z forward (OpenCV).
@@ -121,10 +121,11 @@ def apply_motor_command(
     anatomy: Anatomy,
     motors: MotorParams,
     advance: float = 1.0,
-    drift_deg: tuple[float, float] = (0.0, 0.0),
+    drift_deg: tuple[float, float] | tuple[float, float, float] = (0.0, 0.0),
 ) -> TipState:
     """The tip state one frame after executing a canonical motor command; a forward push
-    moves ``advance`` of its stroke and the heading drifts by ``drift_deg`` (yaw, pitch)."""
+    moves ``advance`` of its stroke and the tip drifts by ``drift_deg`` (yaw, pitch and,
+    when given, the view's roll; the bend turns with the view, as a twisted shaft turns it)."""
     limit = motors.max_bend_deg
     axial = command.axial * motors.axial_mm_per_frame * (advance if command.axial > 0 else 1.0)
     return TipState(
@@ -133,5 +134,10 @@ def apply_motor_command(
         pitch_deg=float(
             np.clip(state.pitch_deg + command.pitch * motors.pitch_deg_per_frame + drift_deg[1], -limit, limit)
         ),
-        roll_deg=state.roll_deg,
+        roll_deg=_wrap_deg(state.roll_deg + (drift_deg[2] if len(drift_deg) > 2 else 0.0)),
     )
+
+
+def _wrap_deg(angle: float) -> float:
+    """An angle in [-180, 180)."""
+    return float((angle + 180.0) % 360.0 - 180.0)

@@ -111,6 +111,7 @@ def _run(spec: RecordingSpec, params: Params, rng: np.random.Generator, attempt:
                 "s_mm": obs.state.s_mm,
                 "yaw_deg": obs.state.yaw_deg,
                 "pitch_deg": obs.state.pitch_deg,
+                "roll_deg": obs.state.roll_deg,
                 "position_mm": obs.pose.position.tolist(),
                 "rotation": obs.pose.rotation.ravel().tolist(),
                 "wall_clearance_mm": obs.wall_clearance_mm,

@@ -57,14 +57,19 @@ def _polyp_surface(anatomy: Anatomy) -> np.ndarray:
 
 
 class TipDrift:
-    """The heading drift of an advancing tip, seeded: over each stretch of ``drift_stretch_mm``
-    (the shaft's loop settling one way, then another) a rate and a direction drawn anew,
-    plus a random walk."""
+    """The drift of an advancing tip, seeded. The heading: over each stretch of
+    ``drift_stretch_mm`` (the shaft's loop settling one way, then another) a rate and a
+    direction drawn anew, plus a random walk. The view's roll (the shaft twisting as it is
+    pushed in, as loops form and the operator torques it): over each stretch of
+    ``roll_drift_stretch_mm`` of shaft a rate and a sign drawn anew, plus a random walk, from
+    a stream of its own."""
 
     def __init__(self, params: TipParams, seed: int):
         self.params = params
         self.rng = np.random.default_rng([seed, 7])
+        self.roll_rng = np.random.default_rng([seed, 8])
         self._new_stretch()
+        self._new_roll_stretch()
 
     def _new_stretch(self) -> None:
         p = self.params
@@ -72,8 +77,18 @@ class TipDrift:
         self.direction = float(self.rng.uniform(-np.pi, np.pi))
         self.stretch_left_mm = float(self.rng.uniform(*p.drift_stretch_mm))
 
-    def step(self, advanced_mm: float) -> tuple[float, float]:
-        """(yaw, pitch) change in degrees over ``advanced_mm`` of forward motion."""
+    def _new_roll_stretch(self) -> None:
+        p, rng = self.params, self.roll_rng
+        self.roll_rate = float(rng.uniform(*p.roll_drift_deg_per_mm)) * (1.0 if rng.random() < 0.5 else -1.0)
+        self.roll_stretch_left_mm = float(rng.uniform(*p.roll_drift_stretch_mm))
+
+    def step(self, advanced_mm: float, inserted_mm: float | None = None) -> tuple[float, float, float]:
+        """(yaw, pitch, roll) change in degrees: the heading's over ``advanced_mm`` of the tip's
+        forward motion, the roll's over ``inserted_mm`` of shaft pushed in (default the same;
+        a push the stalled tip does not follow still twists the shaft, as its loop grows)."""
+        return (*self._heading(advanced_mm), self._roll(advanced_mm if inserted_mm is None else inserted_mm))
+
+    def _heading(self, advanced_mm: float) -> tuple[float, float]:
         if advanced_mm <= 0:
             return 0.0, 0.0
         p = self.params
@@ -83,6 +98,15 @@ class TipDrift:
         noise = self.rng.normal(0.0, p.drift_walk_deg * np.sqrt(advanced_mm), size=2)
         rate = self.rate * advanced_mm
         return rate * np.cos(self.direction) + float(noise[0]), rate * np.sin(self.direction) + float(noise[1])
+
+    def _roll(self, inserted_mm: float) -> float:
+        if inserted_mm <= 0:
+            return 0.0
+        self.roll_stretch_left_mm -= inserted_mm
+        if self.roll_stretch_left_mm <= 0:
+            self._new_roll_stretch()
+        walk = self.roll_rng.normal(0.0, self.params.roll_walk_deg * np.sqrt(inserted_mm))
+        return self.roll_rate * inserted_mm + float(walk)
 
 
 class PhantomSimulator:
@@ -130,12 +154,13 @@ class PhantomSimulator:
 
     def step(self, command: MotorCommand) -> None:
         """Execute one frame's motor command: a forward push advances as far as the tip points
-        down the lumen, and the advancing tip's heading drifts."""
+        down the lumen, the advancing tip's heading drifts, and the pushed shaft rolls the view."""
         advance = 1.0
         if command.axial > 0:
             pose = tip_pose(self.state, self.anatomy, self.motors)
             advance = advance_fraction(lumen_angle_deg(pose, self.state.s_mm, self.anatomy, self.tip), self.tip)
-        drift = self._drift.step(max(command.axial, 0.0) * advance * self.motors.axial_mm_per_frame)
+        pushed_mm = max(command.axial, 0.0) * self.motors.axial_mm_per_frame
+        drift = self._drift.step(pushed_mm * advance, pushed_mm)
         self.state = apply_motor_command(self.state, command, self.anatomy, self.motors, advance, drift)
         self.frame_index += 1
 
