@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 from pipeline.config import load_params
-from pipeline.phantom.anatomy import DS_MM, build_anatomy, opening_profile
+from pipeline.phantom.anatomy import BEND_GAP_MM, DS_MM, build_anatomy, opening_profile
 from pipeline.phantom.camera import CameraModel, TipState, apply_motor_command, tip_pose
 from pipeline.phantom.render import FIRST_POLYP, LUMEN, LUMEN_DEPTH_RADII, STENOSIS, Scene, opening_plane_mm, render
+from pipeline.phantom.simulator import TipDrift
 from pipeline.rules.motor_command import MOTOR_COMMANDS, motor_command
 from schemas.vocab import OPENING_SHAPE_CLASSES, MotionAction, OpeningShape, Organ
 
@@ -174,6 +175,29 @@ def test_renders_are_deterministic_per_seed():
     assert not np.array_equal(f1.rgb, f3.rgb)
 
 
+def test_the_view_rolls_as_the_shaft_advances_and_the_bend_rolls_with_it():
+    """The roll drifts only while the tip advances, seeded by the motion seed; the bending
+    planes turn with the view, so a steering command still moves the image as the mapping says."""
+    tip = PARAMS.phantom.tip
+    drifts = [TipDrift(tip, 5), TipDrift(tip, 5), TipDrift(tip, 6)]
+    rolls = [np.cumsum([d.step(0.55)[2] for _ in range(400)]) for d in drifts]
+    assert np.array_equal(rolls[0], rolls[1]) and not np.array_equal(rolls[0], rolls[2])
+    assert np.ptp(rolls[0]) > 45.0, "over 220 mm the view turns well round"
+    assert TipDrift(tip, 5).step(0.0) == (0.0, 0.0, 0.0), "no advance, no drift"
+    still = TipDrift(tip.model_copy(update={"roll_drift_deg_per_mm": (0.0, 0.0), "roll_walk_deg": 0.0}), 5)
+    assert all(still.step(0.55)[2] == 0.0 for _ in range(50))
+    anatomy = _anatomy()
+    state = TipState(40.0, 10.0, 0.0, 30.0)
+    rolled = apply_motor_command(state, motor_command(MotionAction.STOP), anatomy, PARAMS.motors, 1.0, (0, 0, 200))
+    assert rolled.roll_deg == pytest.approx(-130.0) and (rolled.yaw_deg, rolled.pitch_deg) == (10.0, 0.0)
+    a, b = tip_pose(state, anatomy, PARAMS.motors), tip_pose(rolled, anatomy, PARAMS.motors)
+    bend, turn = np.deg2rad(10.0), np.deg2rad(160.0)
+    expected = np.cos(bend) ** 2 + np.sin(bend) ** 2 * np.cos(turn)
+    assert b.rotation[:, 2] @ a.rotation[:, 2] == pytest.approx(expected, abs=1e-6), "the tip turned about the shaft"
+    stalled = TipDrift(tip, 5)
+    assert stalled.step(0.0, 0.55)[:2] == (0.0, 0.0) and stalled.step(0.0, 0.55)[2] != 0.0, "a stalled push twists"
+
+
 def test_lens_haze_changes_pixels_not_ground_truth():
     anatomy = _anatomy()
     pose = tip_pose(TipState(40.0), anatomy, PARAMS.motors)
@@ -181,3 +205,17 @@ def test_lens_haze_changes_pixels_not_ground_truth():
     clear, fogged = render(scene, pose, 40.0, 1), render(scene, pose, 40.0, 1, haze=0.8)
     assert np.array_equal(clear.depth, fogged.depth) and np.array_equal(clear.instances, fogged.instances)
     assert cv2.Laplacian(fogged.rgb, cv2.CV_64F).var() < cv2.Laplacian(clear.rgb, cv2.CV_64F).var()
+
+
+@pytest.mark.parametrize("organ", list(Organ))
+def test_bends_are_separate_flexures(organ):
+    """No two bends overlap (their turns would add up to one compound bend beyond the organ's
+    range): straight lumen of at least BEND_GAP_MM between them, each angle within its range,
+    and none so sharp that the centreline turns tighter than the lumen's radius."""
+    op = getattr(PARAMS.phantom, organ.value)
+    for seed in range(40):
+        bends = sorted(_anatomy(organ, seed=seed).bends, key=lambda b: b.s_mm)
+        assert all(op.bend_angle_deg[0] <= b.angle_deg <= op.bend_angle_deg[1] for b in bends)
+        assert all(b.length_mm / (2 * np.deg2rad(b.angle_deg)) >= op.radius_mm - 1e-9 for b in bends)
+        for a, b in zip(bends, bends[1:]):
+            assert b.s_mm - b.length_mm / 2 - (a.s_mm + a.length_mm / 2) >= BEND_GAP_MM - 1e-9, (organ, seed)
