@@ -39,8 +39,8 @@ test: $(STAMP)
 	$(PYTEST)
 	$(MAKE) test-slow
 
-## The slow end-to-end tests, with the two environments they run against.
-test-slow: $(STAMP) labelstudio-env da3-env
+## The slow end-to-end tests, with the two environments and the browser they run against.
+test-slow: $(STAMP) labelstudio-env da3-env chromium
 	$(PYTEST) -m slow
 
 ## Throughput benchmarks (never asserted in tests).
@@ -64,6 +64,17 @@ $(LS_STAMP): requirements/labelstudio.lock
 	$(LS_VENV)/bin/pip install --quiet --require-hashes -r requirements/labelstudio.lock
 	$(LS_VENV)/bin/pip check
 	touch $(LS_STAMP)
+
+## Debian's chromium for the slow review test (tests/test_review_serve.py), which Playwright
+## drives through executable_path: Playwright never downloads a browser of its own here
+## (PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD). Does nothing where /usr/bin/chromium exists.
+CHROMIUM := /usr/bin/chromium
+SUDO     := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+export PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD := 1
+
+.PHONY: chromium
+chromium:
+	@test -x $(CHROMIUM) || { $(SUDO) apt-get update && $(SUDO) apt-get install -y chromium chromium-driver; }
 
 ## Depth Anything 3 for the da3 point-map backend, in an environment of its own (about 6 GB,
 ## mostly torch). Its declared pins conflict with ours, so depth-anything-3 and evo install
