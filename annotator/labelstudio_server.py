@@ -29,7 +29,7 @@ from schemas.errors import EndoCausalError
 DRIVER = Path(__file__).with_name("labelstudio_driver.py")
 DEFAULT_VENV = Path(".venv-labelstudio")
 DEFAULT_TITLE = "EndoCausal review"
-STARTUP_TIMEOUT_S = 240
+STARTUP_TIMEOUT_S = 600  # a first start migrates a fresh database: 2 to 4 minutes on 2 busy cores
 STOP_TIMEOUT_S = 30
 DRIVER_TIMEOUT_S = 300
 

@@ -1,20 +1,16 @@
 """A real Label Studio server on loopback: our tasks in, a review through the API, the export back.
 
 Label Studio and its SDK live in their own environment (``make labelstudio-env``); the
-server is driven by a small SDK script run with that environment's Python, exchanging JSON
-files with this test.
+server is started by ``annotator.labelstudio_server`` (as ``endocausal review serve`` does)
+and driven by a small SDK script run with that environment's Python, exchanging JSON files
+with this test.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import signal
-import socket
 import subprocess
 import time
-import urllib.error
-import urllib.request
 from collections.abc import Iterator
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -42,12 +38,12 @@ from annotator.labelstudio import (
     read_labelstudio_export,
     result_id,
 )
+from annotator.labelstudio_server import LabelStudioError, Login, free_port, start_server
 from schemas.vocab import InstanceClass
 
 pytestmark = pytest.mark.slow
 
-LS_BIN = Path(__file__).resolve().parents[1] / ".venv-labelstudio" / "bin"
-STARTUP_TIMEOUT_S = 180
+LS_VENV = Path(__file__).resolve().parents[1] / ".venv-labelstudio"
 USER, PASSWORD, TOKEN = "reviewer@example.org", "endocausal-ls-pass", "endocausal0token0for0tests"
 
 DRIVER = """
@@ -89,7 +85,7 @@ class Server:
         request_path, response_path = self.workdir / f"{step}-in.json", self.workdir / f"{step}-out.json"
         request_path.write_text(json.dumps(request | {"step": step, "url": self.url, "token": TOKEN}))
         run = subprocess.run(
-            [str(LS_BIN / "python"), str(script), str(request_path), str(response_path)],
+            [str(LS_VENV / "bin" / "python"), "-I", str(script), str(request_path), str(response_path)],
             capture_output=True,
             text=True,
             timeout=120,
@@ -98,77 +94,18 @@ class Server:
         return json.loads(response_path.read_text())
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def healthy(url: str) -> bool:
-    try:
-        with urllib.request.urlopen(f"{url}/health", timeout=2) as response:
-            return response.status == 200
-    except (urllib.error.URLError, OSError):
-        return False
-
-
 @pytest.fixture
 def server(tmp_path: Path) -> Iterator[Server]:
     """A fresh Label Studio on loopback with its data in ``tmp_path``; always stopped."""
-    if not (LS_BIN / "label-studio").exists():
-        pytest.fail(f"{LS_BIN / 'label-studio'} is missing: run `make labelstudio-env`")
-    port = free_port()
-    url = f"http://127.0.0.1:{port}"
-    env = os.environ | {
-        "LABEL_STUDIO_BASE_DATA_DIR": str(tmp_path / "ls-data"),
-        "LABEL_STUDIO_ENABLE_LEGACY_API_TOKEN": "true",
-        "LATEST_VERSION_CHECK": "false",  # offline: no PyPI look-up at start-up
-        "COLLECT_ANALYTICS": "false",
-        "SENTRY_DSN": "",
-        "FRONTEND_SENTRY_DSN": "",
-    }
-    log_path = tmp_path / "label-studio.log"
     start = time.monotonic()
-    with log_path.open("wb") as log:
-        process = subprocess.Popen(
-            [
-                str(LS_BIN / "label-studio"),
-                "start",
-                "--no-browser",
-                "--internal-host",
-                "127.0.0.1",
-                "--port",
-                str(port),
-                "--username",
-                USER,
-                "--password",
-                PASSWORD,
-                "--user-token",
-                TOKEN,
-            ],
-            cwd=tmp_path,
-            env=env,
-            stdout=log,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-        )
-        try:
-            while not healthy(url):
-                if process.poll() is not None or time.monotonic() - start > STARTUP_TIMEOUT_S:
-                    state = f"exited with {process.returncode}" if process.poll() is not None else "no /health"
-                    pytest.fail(
-                        f"Label Studio did not start ({state} after {time.monotonic() - start:.0f} s):\n"
-                        + log_path.read_text(errors="replace")[-4000:]
-                    )
-                time.sleep(0.5)
-            yield Server(url, time.monotonic() - start, tmp_path)
-        finally:
-            os.killpg(process.pid, signal.SIGTERM)
-            try:
-                process.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                os.killpg(process.pid, signal.SIGKILL)
-                process.wait()
+    try:
+        running = start_server(LS_VENV, tmp_path / "ls-data", tmp_path, free_port(), Login(USER, PASSWORD, TOKEN))
+    except LabelStudioError as error:
+        pytest.fail(str(error))
+    try:
+        yield Server(running.url, time.monotonic() - start, tmp_path)
+    finally:
+        running.stop()
 
 
 def test_review_round_trip_through_label_studio(server: Server, tmp_path: Path) -> None:
