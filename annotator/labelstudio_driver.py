@@ -13,6 +13,7 @@ can import and test the pure parts (``new_tasks``).
 from __future__ import annotations
 
 import json
+import os
 import sys
 from collections.abc import Iterable
 from typing import Any
@@ -51,22 +52,14 @@ def setup(ls: Any, request: dict[str, Any]) -> dict[str, Any]:
     created = project is None
     if created:
         project = ls.projects.create(title=request["title"], label_config=request["label_config"])
-    if not any(s.path == request["frames_dir"] for s in ls.import_storage.local.list(project=project.id)):
-        ls.import_storage.local.create(
-            project=project.id, path=request["frames_dir"], title="review frames", use_blob_urls=False
-        )
+    frames = os.path.normpath(request["frames_dir"])
+    if not any(os.path.normpath(s.path or "") == frames for s in ls.import_storage.local.list(project=project.id)):
+        ls.import_storage.local.create(project=project.id, path=frames, title="review frames", use_blob_urls=False)
     existing = _tasks(ls, project.id)
     todo = new_tasks(request["tasks"], (t["data"] for t in existing))
     if todo:
         ls.projects.import_tasks(id=project.id, request=todo)
-    tasks = _tasks(ls, project.id)
-    return {
-        "project": project.id,
-        "created": created,
-        "imported": len(todo),
-        "kept": len(existing),
-        "tasks": [{"id": t["id"], "key": list(task_key(t["data"]))} for t in tasks if "recording_id" in t["data"]],
-    }
+    return {"project": project.id, "created": created, "imported": len(todo), "kept": len(existing)}
 
 
 def pull(ls: Any, request: dict[str, Any]) -> dict[str, Any]:

@@ -98,6 +98,22 @@ class Serve:
                 return match
         pytest.fail(f"review serve never printed {pattern!r}; it printed:\n" + "".join(self.printed)[-4000:])
 
+    @classmethod
+    def start(cls, command: list[str]) -> Serve:
+        env = {k: v for k, v in os.environ.items() if not k.startswith("ENDOCAUSAL_LS_")} | {"PYTHONUNBUFFERED": "1"}
+        process = subprocess.Popen(
+            command, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1
+        )
+        lines: queue.Queue = queue.Queue()
+
+        def read() -> None:
+            for line in process.stdout:
+                lines.put(line)
+            lines.put(None)
+
+        threading.Thread(target=read, daemon=True).start()
+        return cls(process, lines, [])
+
     def stop(self) -> int:
         """Ctrl-C, as a terminal sends it; the rest of its output is kept."""
         if self.process.poll() is None:
@@ -128,19 +144,7 @@ def serve(tmp_path: Path) -> Iterator[tuple[Serve, int, list[dict[str, Any]]]]:
     port = free_port()
     command = endocausal("review", "serve", "--tasks", str(tmp_path / "labelstudio"), "--port", str(port))
     command += ["--data-dir", str(tmp_path / ".labelstudio"), "--venv", str(LS_VENV)]
-    env = {k: v for k, v in os.environ.items() if not k.startswith("ENDOCAUSAL_LS_")} | {"PYTHONUNBUFFERED": "1"}
-    process = subprocess.Popen(
-        command, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1
-    )
-    lines: queue.Queue = queue.Queue()
-
-    def read() -> None:
-        for line in process.stdout:
-            lines.put(line)
-        lines.put(None)
-
-    threading.Thread(target=read, daemon=True).start()
-    running = Serve(process, lines, [])
+    running = Serve.start(command)
     try:
         yield running, port, tasks
     finally:
@@ -171,6 +175,7 @@ def test_review_serve_browser_pull_import(serve: tuple[Serve, int, list[dict[str
     from playwright.sync_api import sync_playwright
 
     server, port, tasks = serve
+    command = server.process.args
     start = time.monotonic()
     ready = server.wait_for(r"Label Studio: (http://127\.0\.0\.1:\d+)/projects/(\d+)/data", READY_TIMEOUT_S)
     url, project = ready.group(1), int(ready.group(2))
@@ -181,7 +186,7 @@ def test_review_serve_browser_pull_import(serve: tuple[Serve, int, list[dict[str
     assert "2 task(s) imported" in "".join(server.printed)
 
     listed = api(url, f"/api/tasks?project={project}")
-    task_of = {t["data"]["frame_index"]: t["id"] for t in listed.get("tasks", listed)}
+    task_of = {t["data"]["frame_index"]: t["id"] for t in (listed["tasks"] if isinstance(listed, dict) else listed)}
     assert sorted(task_of) == list(FRAMES)
     offered = {r["value"]["polygonlabels"][0]: r for r in tasks[0]["predictions"][0]["result"]}
     frame = cv2.imread(str(tmp_path / "labelstudio" / "frames" / RECORDING / "000000.png"))
@@ -265,3 +270,11 @@ def test_review_serve_browser_pull_import(serve: tuple[Serve, int, list[dict[str
     assert "review serve: stopped" in "".join(server.printed)
     assert not healthy(url), "Label Studio still answers after Ctrl-C"
     print(f"review serve stopped {time.monotonic() - stop:.1f} s after Ctrl-C")
+
+    # Served again on the same data: the project is reused and no task imported twice.
+    again = Serve.start(command)
+    try:
+        again.wait_for(r"reused: 0 task\(s\) imported, 2 already there", READY_TIMEOUT_S)
+        again.wait_for(r"Label Studio: " + re.escape(f"{url}/projects/{project}/data"), 10)
+    finally:
+        assert again.stop() == 0
