@@ -150,8 +150,9 @@ def test_dvc_repro_builds_everything_and_reruns_only_what_changed(project):
     _assert_relabelled_by_the_rule(before, read_records(project / "data/labels/decisions.parquet", Decision), 30)
 
     # A sampling parameter rebuilds every dataset stage; then the review export and every stage
-    # that reads the dataset are out of date (the first repro showed the rest follows).
-    set_params(project, sample={"width": 112})
+    # that reads the dataset are out of date (the first repro showed the rest follows). The
+    # review is the new sample's own again: the copied exports above belong to the old frames.
+    set_params(project, sample={"width": 112}, review={"dir": "data/annotations/cvat", "lenient": False})
     assert _ran(run(["dvc", "repro", "assemble"], project)) == BEFORE_ASSEMBLE - {"export_review"} | {"assemble"}
     widths = pq.read_table(project / "data/ingest/recordings.parquet").column("width").to_pylist()
     assert widths == [112, 112]
