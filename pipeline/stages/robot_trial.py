@@ -42,7 +42,7 @@ from pipeline.phantom.episode import phantom_simulator
 from pipeline.phantom.simulator import PhantomSimulator
 from pipeline.pointmaps import load_estimator
 from pipeline.runtime.geometry_worker import GeometryWorker
-from pipeline.runtime.lockstep import lockstep
+from pipeline.runtime.lockstep import DecideBatch, lockstep
 from pipeline.runtime.loop import DecisionRecord, EpisodeResult, LoopSettings, episode, run_episode
 from pipeline.runtime.policy import BatchPolicy, Policy
 from pipeline.runtime.sim_backend import FrameTruth, SimActuator, SimCamera
@@ -161,10 +161,11 @@ def _run_log(result: EpisodeResult, truth: dict[int, FrameTruth] | None) -> dict
 
 @dataclass
 class _SimTrial:
-    """One simulated trial's simulator, camera, actuator, geometry worker and video."""
+    """One simulated trial's simulator (and the tip's start pose), camera, geometry worker and video."""
 
     trial: TrialSpec
     sim: PhantomSimulator
+    start: TipState
     camera: SimCamera
     worker: GeometryWorker
     video: TrialVideo
@@ -175,7 +176,7 @@ class _SimTrial:
         c = sim.scene.camera
         worker = _worker(params, Intrinsics(fx=c.fx, fy=c.fy, cx=c.cx, cy=c.cy), hardware_timing=False)
         video = TrialVideo(out_dir / f"{trial.trial_id}.mp4", params.sample.fps, c.width, c.height)
-        return cls(trial, sim, SimCamera(sim, params.labels.stride), worker, video)
+        return cls(trial, sim, sim.state, SimCamera(sim, params.labels.stride), worker, video)
 
 
 def sim_trials(trials: list[TrialSpec], policy: PolicySpec, params: Params, out_dir: Path) -> list[dict[str, Any]]:
@@ -188,27 +189,26 @@ def sim_trials(trials: list[TrialSpec], policy: PolicySpec, params: Params, out_
             run = _SimTrial.open(trial, params, out_dir)
             stack.callback(run.video.close)
             runs.append(run)
-        starts = [run.sim.state for run in runs]
         agents = [load_policy(policy, run.camera, params, run.trial.trial_id) for run in runs]
         for agent in agents:
             agent.reset()
         shared = agents[0]
-        if isinstance(shared, BatchPolicy) and all(agent is shared for agent in agents):
-            decide = shared.decide_batch
-        else:
-            decide = lambda observations: {i: agents[i].decide(o) for i, o in observations.items()}  # noqa: E731
+        batched = isinstance(shared, BatchPolicy) and all(agent is shared for agent in agents)
         settings = LoopSettings.from_params(params)
         episodes = {
             i: episode(run.camera, SimActuator(run.sim), run.worker, settings, on_frame=run.video.frame)
             for i, run in enumerate(runs)
         }
-        results = lockstep(episodes, decide)
-    return [_judged(run, starts[i], results[i], policy, params, out_dir) for i, run in enumerate(runs)]
+        results = lockstep(episodes, shared.decide_batch if batched else _each_own(agents))
+    return [_judged(run, results[i], policy, params, out_dir) for i, run in enumerate(runs)]
 
 
-def _judged(
-    run: _SimTrial, start: TipState, result: EpisodeResult, policy: PolicySpec, params: Params, out_dir: Path
-) -> dict[str, Any]:
+def _each_own(agents: list[Policy]) -> DecideBatch:
+    """A round's decisions by each trial's own policy (the rule-based ones: nothing to batch)."""
+    return lambda observations: {i: agents[i].decide(o) for i, o in observations.items()}
+
+
+def _judged(run: _SimTrial, result: EpisodeResult, policy: PolicySpec, params: Params, out_dir: Path) -> dict[str, Any]:
     """Judge one trial, write its log; its summary."""
     trial, spec, sim = run.trial, run.trial.phantom, run.sim
     verdict = judge_trial(result, run.camera.truth, sim.anatomy, params.labels.min_visible_px)
@@ -223,7 +223,7 @@ def _judged(
             "opening_shape": spec.opening_shape.value,
             "polyps": spec.n_polyps,
             "ulcers": spec.n_ulcers,
-            "start": asdict(start),
+            "start": asdict(run.start),
             "stenosis_mm": {"entry": sim.anatomy.stenosis.entry_mm, "exit": sim.anatomy.stenosis.exit_mm},
         },
         **verdict.as_dict(),
