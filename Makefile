@@ -12,7 +12,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 RUN    := PATH="$(CURDIR)/$(BIN):$$PATH"
 
-.PHONY: demo test test-slow bench lock clean-env
+.PHONY: demo test test-fast slow-envs test-slow bench lock clean-env
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -33,14 +33,22 @@ demo: $(STAMP)
 
 ## Run the test suite (fast tests, then the slow ones: CI runs both), on both cores: a test
 ## file per worker (pytest-xdist), so the DVC end-to-end test runs beside the other slow ones.
-PYTEST := $(RUN) $(BIN)/pytest -n 2 --dist loadfile
+## The slow tests' environments build while the fast tests run (mostly downloads and disk),
+## and the slowest tests are listed at the end of each run.
+PYTEST := $(RUN) $(BIN)/pytest -n 2 --dist loadfile --durations=15
 
 test: $(STAMP)
-	$(PYTEST)
+	$(MAKE) -j 2 test-fast slow-envs
 	$(MAKE) test-slow
 
-## The slow end-to-end tests, with the two environments and the browser they run against.
-test-slow: $(STAMP) labelstudio-env da3-env chromium
+test-fast: $(STAMP)
+	$(PYTEST)
+
+## The environments and the browser the slow tests run against.
+slow-envs: labelstudio-env da3-env chromium
+
+## The slow end-to-end tests.
+test-slow: $(STAMP) slow-envs
 	$(PYTEST) -m slow
 
 ## Throughput benchmarks (never asserted in tests).
