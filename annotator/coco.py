@@ -18,7 +18,7 @@ import numpy as np
 
 from annotator.geometry import checked_polygon
 from annotator.masks import CocoRle, decode_coco_rle, mask_polygon
-from annotator.review import ImportFailed, ImportProblem, ImportResult, ReviewedInstance
+from annotator.review import ImportFailed, ImportProblem, ImportResult, ReviewedInstance, read_json
 from schemas.atomic import atomic_path
 from schemas.records import Proposal, RecordingMetadata
 from schemas.vocab import InstanceClass
@@ -78,22 +78,31 @@ def read_coco(
 ) -> ImportResult:
     """Reviewed instances of a COCO instances file (see module doc for how frames are found)."""
     file = str(path)
+    doc = read_json(path)
     try:
-        doc = json.loads(Path(path).read_text(encoding="utf-8"))
         images = {img["id"]: img for img in doc["images"]}
         names = {c["id"]: (label_map or {}).get(c["name"], c["name"]) for c in doc["categories"]}
         annotations = doc["annotations"]
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError) as exc:
+        if not isinstance(annotations, list):
+            raise TypeError("annotations is not a list")
+    except (KeyError, TypeError) as exc:
         raise ImportFailed([ImportProblem(file, "JSON document", f"not a COCO instances file: {exc!r}")]) from exc
     classes = {c.value: c for c in InstanceClass}
     result = ImportResult()
-    for ann in annotations:
+    for position, ann in enumerate(annotations):
+        if not isinstance(ann, dict):
+            result.problems.append(ImportProblem(file, f"annotation #{position}", "not a JSON object"))
+            continue
         element = f"annotation {ann.get('id')}"
         image = images.get(ann.get("image_id"))
         if image is None:
             result.problems.append(ImportProblem(file, element, f"image_id {ann.get('image_id')} is not in images"))
             continue
-        rec_id, frame = _frame_of(image, default_recording)
+        try:
+            rec_id, frame = _frame_of(image, default_recording)
+        except (TypeError, ValueError):
+            result.problems.append(ImportProblem(file, element, f"image {image['id']} names no frame number"))
+            continue
         if rec_id not in recordings:
             result.problems.append(
                 ImportProblem(file, element, f"image {image['id']} belongs to no known recording ({rec_id!r})", frame)

@@ -4,7 +4,9 @@ Polygons and masks (CVAT RLE) become ``ReviewedInstance``s, frame tags become
 ``ReviewedEvent``s (recovery tags on consecutive frames merge into one interval). What
 cannot be taken — other shape types (boxes, polylines, points, skeletons, ...), unknown
 labels or attribute values, bad polygons, frames past the end of the video, a track id used
-twice — is reported element by element, naming the file, the frame and the element.
+twice — is reported element by element, naming the file, the frame and the element. A file
+that is not well-formed XML, not CVAT 1.1, or holds a non-integer id or frame or a time that
+is not ISO 8601 cannot be read at all: ``ImportFailed`` names the file, in either mode.
 """
 
 from __future__ import annotations
@@ -67,11 +69,36 @@ def read_cvat(
         raise ImportFailed([ImportProblem(file, "XML document", f"malformed XML: {exc}")]) from exc
     if root.tag != "annotations" or root.findtext("version", "").strip() != "1.1":
         raise ImportFailed([ImportProblem(file, f"<{root.tag}>", "not a CVAT 1.1 export (<annotations><version>1.1)")])
-    ctx = _context(root, path, recording, label_map or {})
+    try:
+        result = _read_elements(root, _context(root, path, recording, label_map or {}))
+    except _Unreadable as exc:
+        raise ImportFailed([ImportProblem(file, "XML document", f"not a readable CVAT 1.1 export: {exc}")]) from exc
+    if result.rejected and not lenient:
+        raise ImportFailed(result.rejected)
+    return result
+
+
+class _Unreadable(Exception):
+    """A value the CVAT 1.1 format fixes (an integer, a time) that the file does not hold."""
+
+
+def _int(element: ET.Element, name: str, default: int = -1) -> int:
+    value = element.get(name)
+    if value is None:
+        return default
+    try:
+        return int(value)
+    except ValueError:
+        raise _Unreadable(f"<{element.tag}> {name}={value!r} is not an integer") from None
+
+
+def _read_elements(root: ET.Element, ctx: _Context) -> ImportResult:
+    """Every track, image and frame tag of the document, rejected elements in ``problems``."""
+    file = ctx.file
     result = ImportResult()
-    seen: dict[str, str] = {}
+    seen: dict[int, str] = {}
     for track in root.findall("track"):
-        track_id, label = track.get("id", "-1"), ctx.label(track)
+        track_id, label = _int(track, "id"), ctx.label(track)
         if track_id in seen:
             result.problems.append(
                 ImportProblem(
@@ -87,16 +114,17 @@ def read_cvat(
     for image in root.findall("image"):
         _read_image(image, ctx, result)
     _read_tags([(tag, f"<tag> #{i}") for i, tag in enumerate(root.findall("tag"))], ctx, result)
-    if result.rejected and not lenient:
-        raise ImportFailed(result.rejected)
     return result
 
 
 def _context(root: ET.Element, path: Path, recording: RecordingMetadata | None, label_map: dict[str, str]) -> _Context:
     task = root.find("meta/task")
     owner = root.findtext("meta/task/owner/username") or root.findtext("meta/project/owner/username")
-    stamp = root.findtext("meta/dumped") or root.findtext("meta/task/updated")
-    review_time = datetime.fromisoformat(stamp.strip()).astimezone(UTC) if stamp and stamp.strip() else None
+    stamp = (root.findtext("meta/dumped") or root.findtext("meta/task/updated") or "").strip()
+    try:
+        review_time = datetime.fromisoformat(stamp).astimezone(UTC) if stamp else None
+    except ValueError:
+        raise _Unreadable(f"<meta> time {stamp!r} is not ISO 8601") from None
     if recording is not None:
         return _Context(
             str(path),
@@ -108,13 +136,21 @@ def _context(root: ET.Element, path: Path, recording: RecordingMetadata | None, 
             review_time,
             label_map,
         )
-    width = int(root.findtext("meta/task/original_size/width") or 0)
-    height = int(root.findtext("meta/task/original_size/height") or 0)
-    stop = task.findtext("stop_frame") if task is not None else None
+    width = _meta_int(root, "meta/task/original_size/width") or 0
+    height = _meta_int(root, "meta/task/original_size/height") or 0
+    stop = _meta_int(root, "meta/task/stop_frame")
     name = (task.findtext("name") if task is not None else None) or path.stem
     return _Context(
-        str(path), name, width, height, int(stop) + 1 if stop else None, owner or None, review_time, label_map
+        str(path), name, width, height, stop + 1 if stop is not None else None, owner or None, review_time, label_map
     )
+
+
+def _meta_int(root: ET.Element, where: str) -> int | None:
+    text = (root.findtext(where) or "").strip()
+    try:
+        return int(text) if text else None
+    except ValueError:
+        raise _Unreadable(f"<{where}> {text!r} is not an integer") from None
 
 
 def _attributes(element: ET.Element) -> dict[str, str]:
@@ -130,10 +166,10 @@ def _frame_problem(ctx: _Context, frame: int, element: str) -> ImportProblem | N
 
 
 def _read_track(track: ET.Element, ctx: _Context, result: ImportResult) -> None:
-    label, track_id = ctx.label(track), int(track.get("id", "-1"))
+    label, track_id = ctx.label(track), _int(track, "id")
     where = f"track {track_id} ({label!r})"
     if label not in _INSTANCE_LABELS:
-        frames = sorted(int(s.get("frame", "-1")) for s in track if s.tag != "attribute")
+        frames = sorted(_int(s, "frame") for s in track if s.tag != "attribute")
         span = f" frames {frames[0]}-{frames[-1]}" if frames else ""
         result.problems.append(
             ImportProblem(
@@ -147,7 +183,7 @@ def _read_track(track: ET.Element, ctx: _Context, result: ImportResult) -> None:
     for shape in track:
         if shape.tag == "attribute":
             continue
-        frame = int(shape.get("frame", "-1"))
+        frame = _int(shape, "frame")
         element = f"{where} <{shape.tag}>"
         if shape.get("outside") == "1":
             continue
@@ -155,8 +191,8 @@ def _read_track(track: ET.Element, ctx: _Context, result: ImportResult) -> None:
 
 
 def _read_image(image: ET.Element, ctx: _Context, result: ImportResult) -> None:
-    frame = int(image.get("id", "-1"))
-    size = (int(image.get("width", ctx.width)), int(image.get("height", ctx.height)))
+    frame = _int(image, "id")
+    size = (_int(image, "width", ctx.width), _int(image, "height", ctx.height))
     image_ctx = (
         ctx
         if (ctx.width, ctx.height) == size
@@ -245,7 +281,7 @@ def _shape_points(shape: ET.Element, ctx: _Context) -> np.ndarray | None:
 def _read_tags(tags: list[tuple[ET.Element, str]], ctx: _Context, result: ImportResult) -> None:
     recovery: dict[RecoveryKind, list[tuple[int, str]]] = {}
     for tag, where in tags:
-        label, frame = ctx.label(tag), int(tag.get("frame", "-1"))
+        label, frame = ctx.label(tag), _int(tag, "frame")
         element = f"{where} {label!r}"
         if label not in _EVENT_LABELS:
             result.problems.append(ImportProblem(ctx.file, element, f"unknown event label {label!r}", frame))

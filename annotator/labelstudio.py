@@ -12,7 +12,6 @@ sharing the polygon's id.
 from __future__ import annotations
 
 import hashlib
-import json
 from collections import defaultdict
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
@@ -24,7 +23,7 @@ import numpy as np
 
 from annotator.geometry import checked_polygon
 from annotator.masks import CocoRle, decode_coco_rle, mask_polygon
-from annotator.review import ImportFailed, ImportProblem, ImportResult, ReviewedInstance
+from annotator.review import ImportFailed, ImportProblem, ImportResult, ReviewedInstance, read_json
 from schemas.records import Proposal, RecordingMetadata
 from schemas.vocab import OPENING_SHAPE_CLASSES, InstanceClass, OpeningShape
 
@@ -347,15 +346,14 @@ def read_labelstudio_export(
     time: ``updated_at`` or ``created_at`` in UTC). Only ``polygonlabels`` with one of our
     classes are imported; every other element is reported with the reason. Proposals the
     reviewer removed leave no instance here. Strict mode raises ``ImportFailed`` listing
-    every rejected element (repairs are only reported); malformed JSON always raises.
+    every rejected element (repairs are only reported); an unreadable file always raises.
     """
     file = str(path)
-    try:
-        tasks = json.loads(Path(path).read_bytes())
-    except (UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise ImportFailed([ImportProblem(file, "file", f"malformed JSON: {error}")]) from error
+    tasks = read_json(path)
     if not isinstance(tasks, list):
-        raise ImportFailed([ImportProblem(file, "file", f"expected a list of tasks, got {type(tasks).__name__}")])
+        raise ImportFailed(
+            [ImportProblem(file, "JSON document", f"expected a list of tasks, got {type(tasks).__name__}")]
+        )
     out = ImportResult(reviewed_frames=set())
     for position, task in enumerate(tasks):
         _read_task(task, position, file, metadata_by_recording, out)

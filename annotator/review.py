@@ -3,13 +3,17 @@
 Importers (CVAT, COCO, Label Studio) turn a tool's export into ``ReviewedInstance``s and
 collect an ``ImportProblem`` per element they cannot take. Strict mode raises
 ``ImportFailed`` listing every problem; lenient mode quarantines the bad elements into a
-report and keeps every valid one.
+report and keeps every valid one. A file that cannot be read at all raises ``ImportFailed``
+in both modes (the review-import stage quarantines it in lenient mode).
 """
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from datetime import datetime
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -81,8 +85,21 @@ class ImportResult:
 
 
 class ImportFailed(EndoCausalError, ValueError):
-    """A reviewed file has elements that cannot be imported (strict mode)."""
+    """A reviewed file has elements that cannot be imported (strict mode), or cannot be read at all."""
 
     def __init__(self, problems: list[ImportProblem]):
         self.problems = problems
         super().__init__(f"{len(problems)} element(s) cannot be imported:\n" + "\n".join(map(str, problems)))
+
+
+def read_json(path: str | Path) -> Any:
+    """The JSON document of a reviewed file; ``ImportFailed`` naming the file when it cannot be
+    read or parsed (missing, not UTF-8, not JSON, truncated, nested too deep)."""
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise ImportFailed([ImportProblem(str(path), "file", f"cannot be read: {exc}")]) from exc
+    try:
+        return json.loads(data)
+    except (UnicodeDecodeError, json.JSONDecodeError, RecursionError) as exc:
+        raise ImportFailed([ImportProblem(str(path), "JSON document", f"malformed JSON: {exc}")]) from exc

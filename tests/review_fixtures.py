@@ -1,9 +1,15 @@
-"""Small real inputs for the review tests: recordings' metadata and proposals from masks."""
+"""Small real inputs for the review tests: recordings' metadata, proposals from masks, and
+other tools' real files broken the ways files break."""
 
 from __future__ import annotations
 
-import numpy as np
+from collections.abc import Callable
+from pathlib import Path
 
+import numpy as np
+import pytest
+
+from annotator.review import ImportFailed
 from pipeline.proposers.base import MaskProposal
 from pipeline.proposers.proposals import proposal_record
 from schemas.records import Intrinsics, Proposal, RecordingMetadata, RecordingSource
@@ -44,3 +50,19 @@ def proposal(
     return proposal_record(
         recording_id, MaskProposal(frame, track, cls, mask, score), ProposerBackend.CLASSICAL, "test", "0" * 8
     )
+
+
+def broken_copy(real: Path, breaks: Callable[[bytes], bytes], path: Path) -> Path:
+    """``path`` holding the bytes of the real file ``real`` as ``breaks`` breaks them (skips without ``real``)."""
+    if not real.exists():
+        pytest.skip(f"{real} is not present")
+    path.write_bytes(breaks(real.read_bytes()))
+    return path
+
+
+def assert_unreadable(read: Callable[[Path], object], path: Path, says: str) -> None:
+    """``read(path)`` fails with one problem, naming ``path``, whose reason starts with ``says``."""
+    with pytest.raises(ImportFailed) as failed:
+        read(path)
+    [problem] = failed.value.problems
+    assert problem.file == str(path) and problem.reason.startswith(says), str(problem)

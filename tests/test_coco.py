@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from functools import partial
 from pathlib import Path
 
 import pytest
@@ -12,7 +13,7 @@ from annotator.matching import review_annotations
 from annotator.review import ImportFailed
 from pipeline.config import ReviewParams
 from schemas.vocab import InstanceClass, ReviewStatus
-from tests.review_fixtures import HEIGHT, WIDTH, box_mask, metadata, proposal
+from tests.review_fixtures import HEIGHT, WIDTH, assert_unreadable, box_mask, broken_copy, metadata, proposal
 
 INTEROP = Path(__file__).resolve().parents[2] / "shared" / "interop" / "coco" / "instances_train.json"
 
@@ -60,11 +61,44 @@ def test_broken_annotations_are_named(tmp_path):
     assert [i.element for i in lenient.instances] == ["annotation 1"]
 
 
-def test_malformed_json_names_the_file(tmp_path):
-    path = tmp_path / "bad.json"
-    path.write_text("{not json")
-    with pytest.raises(ImportFailed, match="bad.json.*not a COCO instances file"):
-        read_coco(path, {})
+UNREADABLE = {  # files broken the ways files break, most from the real one; what the error says
+    "truncated": (lambda real: real[: len(real) // 2], "malformed JSON: Expecting"),
+    "empty": (lambda real: b"", "malformed JSON: Expecting value"),
+    "not JSON": (
+        lambda real: (INTEROP.parents[1] / "cvat" / "for_video_annotations.xml").read_bytes(),
+        "malformed JSON",
+    ),
+    "not UTF-8": (
+        lambda real: real.replace(b'"name":"a"', '"name":"\xe9"'.encode("latin-1")),
+        "malformed JSON: 'utf-8'",
+    ),
+    "nested too deep": (lambda real: b"[" * 100_000 + b"]" * 100_000, "malformed JSON: maximum recursion depth"),
+    "a list": (lambda real: json.dumps(json.loads(real)["annotations"]).encode(), "not a COCO instances file"),
+    "annotations not a list": (
+        lambda real: json.dumps({**json.loads(real), "annotations": 3}).encode(),
+        "not a COCO instances file: TypeError",
+    ),
+}
+
+
+@pytest.mark.parametrize("kind", UNREADABLE)
+@pytest.mark.parametrize("lenient", [False, True])
+def test_an_unreadable_file_fails_naming_it_in_either_mode(tmp_path, kind, lenient):
+    breaks, says = UNREADABLE[kind]
+    path = broken_copy(INTEROP, breaks, tmp_path / "rec-a.json")
+    assert_unreadable(partial(read_coco, recordings={"rec-a": metadata()}, lenient=lenient), path, says)
+
+
+def test_annotations_that_are_not_objects_or_name_no_frame_are_quarantined(tmp_path):
+    doc = json.loads(INTEROP.read_text()) if INTEROP.exists() else pytest.skip(f"{INTEROP} is not present")
+    doc["images"][0]["id"] = doc["annotations"][0]["image_id"] = "five"  # a.jpg names no frame either
+    doc["annotations"].insert(0, 7)
+    path = tmp_path / "rec-a.json"
+    path.write_text(json.dumps(doc))
+    result = read_coco(path, {"rec-a": metadata()}, default_recording="rec-a", lenient=True)
+    text = [str(p) for p in result.rejected]
+    assert text[0].endswith("annotation #0: rejected: not a JSON object")
+    assert text[1].endswith("annotation 1: rejected: image five names no frame number")
 
 
 def test_another_tools_file_is_read_element_by_element():

@@ -3,6 +3,7 @@ reported element by element, strictly or leniently."""
 
 from __future__ import annotations
 
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +22,16 @@ from annotator.cvat_import import read_cvat
 from annotator.masks import polygon_mask
 from annotator.review import ImportFailed
 from schemas.vocab import EventType, InstanceClass, RecoveryKind, Termination
-from tests.review_fixtures import FRAMES, HEIGHT, WIDTH, box_mask, metadata, proposal
+from tests.review_fixtures import (
+    FRAMES,
+    HEIGHT,
+    WIDTH,
+    assert_unreadable,
+    box_mask,
+    broken_copy,
+    metadata,
+    proposal,
+)
 
 INTEROP = Path(__file__).resolve().parents[2] / "shared" / "interop" / "cvat"
 SQUARE = np.array([[10, 10], [30, 10], [30, 30], [10, 30]], float)
@@ -119,11 +129,50 @@ def test_broken_elements_are_named_and_quarantined(tmp_path):
     assert len(repaired) == 1 and "make_valid" in repaired[0].reason and repaired[0].frame_index == 2
 
 
-def test_malformed_xml_names_the_file(tmp_path):
-    path = tmp_path / "rec-a.xml"
-    path.write_text("<annotations><version>1.1</version><track id='0'")
-    with pytest.raises(ImportFailed, match="rec-a.xml.*malformed XML"):
-        read_cvat(path, metadata())
+def _bomb(real: bytes) -> bytes:
+    """Billion laughs: ten nested entities, each ten of the one before."""
+    entities = [b'<!ENTITY e0 "lol">'] + [f'<!ENTITY e{i} "{f"&e{i - 1};" * 10}">'.encode() for i in range(1, 10)]
+    return (
+        b'<?xml version="1.0"?><!DOCTYPE annotations ['
+        + b"".join(entities)
+        + b"]>"
+        + real.replace(b"<name>v1</name>", b"<name>&e9;</name>").split(b"?>", 1)[1]
+    )
+
+
+UNREADABLE = {  # the real file broken the ways files break; what the error says
+    "truncated": (lambda real: real[: len(real) // 2], "malformed XML: no element found"),
+    "empty": (lambda real: b"", "malformed XML: no element found"),
+    "not XML": (
+        lambda real: (INTEROP.parent / "coco" / "instances_train.json").read_bytes(),
+        "malformed XML: not well",
+    ),
+    "not UTF-8": (lambda real: real.replace(b"klhg", "kl\xe9hg".encode("latin-1")), "malformed XML: not well-formed"),
+    "version 2.0": (lambda real: real.replace(b"<version>1.1", b"<version>2.0"), "not a CVAT 1.1 export"),
+    "entity bomb": (_bomb, "malformed XML: limit on input amplification factor"),
+    "external entity": (
+        lambda real: real.replace(
+            b"<annotations>", b'<!DOCTYPE a [<!ENTITY x SYSTEM "/etc/passwd">]><annotations>'
+        ).replace(b"<name>v1</name>", b"<name>&x;</name>"),
+        "malformed XML: undefined entity",
+    ),
+    "time not ISO 8601": (
+        lambda real: real.replace(b"<dumped>", b"<dumped>yesterday "),
+        "not a readable CVAT 1.1 export: <meta> time 'yesterday 2020",
+    ),
+    "frame not a number": (
+        lambda real: real.replace(b'frame="10"', b'frame="ten"', 1),
+        "not a readable CVAT 1.1 export: <box> frame='ten' is not an integer",
+    ),
+}
+
+
+@pytest.mark.parametrize("kind", UNREADABLE)
+@pytest.mark.parametrize("lenient", [False, True])
+def test_an_unreadable_file_fails_naming_it_in_either_mode(tmp_path, kind, lenient):
+    breaks, says = UNREADABLE[kind]
+    path = broken_copy(INTEROP / "for_video_annotations.xml", breaks, tmp_path / "rec-a.xml")
+    assert_unreadable(partial(read_cvat, recording=metadata(), lenient=lenient), path, says)
 
 
 @pytest.mark.parametrize(

@@ -6,6 +6,7 @@ import copy
 import json
 import xml.etree.ElementTree as ET
 from datetime import UTC, datetime
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -27,7 +28,7 @@ from annotator.masks import CocoRle, decode_coco_rle, mask_polygon
 from annotator.review import ImportFailed
 from schemas.records import Intrinsics, Proposal, RecordingMetadata, RecordingSource
 from schemas.vocab import OPENING_SHAPE_CLASSES, InstanceClass, Organ
-from tests.review_fixtures import proposal
+from tests.review_fixtures import assert_unreadable, proposal
 
 INTEROP = Path("/work/shared/interop/label-studio/data_polygons.json")
 WIDTH, HEIGHT = 96, 72
@@ -251,12 +252,21 @@ def test_interop_polygon_converts_percent_to_pixels(tmp_path: Path) -> None:
 
 
 def test_malformed_json_names_the_file(tmp_path: Path, metadata: dict[str, RecordingMetadata]) -> None:
-    path = tmp_path / "broken.json"
-    path.write_text('[{"id": 1, "annotations": [')
+    real = INTEROP.read_bytes() if INTEROP.exists() else pytest.skip(f"{INTEROP} is not present")
+    broken = {
+        "truncated.json": real[: len(real) // 2],
+        "latin-1.json": real.replace(b"polygonlabels", "polygonlabels\xe9".encode("latin-1"), 1),
+        "deep.json": b"[" * 100_000 + b"]" * 100_000,
+        "cvat.json": (INTEROP.parents[1] / "cvat" / "for_video_annotations.xml").read_bytes(),
+    }
+    for name, content in broken.items():
+        (tmp_path / name).write_bytes(content)
+    (tmp_path / "folder.json").mkdir()
     for lenient in (False, True):
-        with pytest.raises(ImportFailed, match="broken.json.*malformed JSON") as info:
-            read_labelstudio_export(path, metadata, lenient=lenient)
-        assert info.value.problems[0].file == str(path)
+        read = partial(read_labelstudio_export, metadata_by_recording=metadata, lenient=lenient)
+        for name in broken:
+            assert_unreadable(read, tmp_path / name, "malformed JSON")
+        assert_unreadable(read, tmp_path / "folder.json", "cannot be read: [Errno 21] Is a directory")
     with pytest.raises(ImportFailed, match="expected a list of tasks, got dict"):
         read_labelstudio_export(write_json(tmp_path / "object.json", {"tasks": []}), metadata)
 
