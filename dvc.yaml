@@ -151,7 +151,7 @@ stages:
       - data/review_tasks
 
   review_import:
-    desc: The annotators' reviewed files (review.dir, a tracked input) matched to the proposals
+    desc: The annotators' reviewed files (review.dir, a tracked input) matched to the proposals; the recordings kept and those left out
     cmd: endocausal review-import --params params.yaml --reviewed ${review.dir} --ingest data/ingest --proposals data/proposals/proposals.parquet --out data/review
     deps:
       - ${review.dir}

@@ -11,7 +11,7 @@ from schemas.audit import Violation
 from schemas.augment import AugmentVariant
 from schemas.dataset import FrameLocation
 from schemas.pointmaps import PointMapIndex
-from schemas.records import RECORD_MODELS, Record
+from schemas.records import RECORD_MODELS, ExcludedRecording, Record
 from schemas.split import SplitAssignment, SplitDecision
 
 # Every record a stage writes: the core contracts plus the later stages' own tables.
@@ -22,6 +22,7 @@ EXPORTED_MODELS: tuple[type[Record], ...] = (
     AugmentVariant,
     PointMapIndex,
     FrameLocation,
+    ExcludedRecording,
     Violation,
 )
 

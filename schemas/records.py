@@ -374,6 +374,18 @@ class Hull(Record):
         return self
 
 
+class ExcludedRecording(Record):
+    """An ingested recording left out of the dataset, and why: the review import (lenient mode)
+    read no review of it (its reviewed file unreadable or missing, or no submitted task of it)."""
+
+    SCHEMA_NAME: ClassVar[str] = "ExcludedRecording"
+    SORT_KEY: ClassVar[tuple[str, ...]] = ("recording_id",)
+
+    recording_id: Identifier
+    file: str | None = Field(None, description="its reviewed file, when the format has one per recording")
+    reason: NonEmpty
+
+
 RECORD_MODELS: tuple[type[Record], ...] = (
     Intrinsics,
     RecordingMetadata,

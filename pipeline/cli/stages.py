@@ -87,7 +87,7 @@ def review_import(
     reviewed: Path = typer.Option(None, help="reviewed files (default: params review.dir)"),
     ingest_dir: Path = _path("ingest outputs", "--ingest"),
     proposals: Path = _path("proposals table"),
-    out: Path = _path("reviewed instances, events and report"),
+    out: Path = _path("reviewed instances, events, the recordings kept and left out, and the report"),
     lenient: bool = typer.Option(None, "--lenient/--strict", help="quarantine bad elements (default: params)"),
     params: Path = PARAMS,
 ) -> None:
