@@ -252,9 +252,9 @@ stages:
 
   split:
     desc: Train / val / test by original recording, stratified by organ; fails on leakage (SPEC 3.14)
-    cmd: endocausal split --params params.yaml --recordings data/ingest/recordings.parquet --decisions data/labels/decisions.parquet --out data/split
+    cmd: endocausal split --params params.yaml --recordings data/review/recordings.parquet --decisions data/labels/decisions.parquet --out data/split
     deps:
-      - data/ingest
+      - data/review
       - data/labels/decisions.parquet
       - pipeline/cli/__init__.py
       - pipeline/cli/app.py

@@ -11,6 +11,7 @@ from schemas.pointmaps import PointMapIndex
 from schemas.records import (
     Episode,
     Event,
+    ExcludedRecording,
     FrameIndex,
     FrameRecord,
     Hull,
@@ -50,5 +51,6 @@ DATASET_TABLES: dict[str, type[Record]] = {
     "augment_variants": AugmentVariant,
     "pointmap_index": PointMapIndex,
     "frames_index": FrameLocation,
+    "excluded_recordings": ExcludedRecording,  # ingested, not in the dataset: the review read none of it
 }
 """Every table of ``data/endocausal/tables/<name>.parquet`` with its record model."""

@@ -160,6 +160,7 @@ def test_stats_plots_and_card_show_the_stride_decisions(built):
     assert {c["config_name"]: c["data_files"] for c in meta["configs"]}["decisions"] == "tables/decisions.parquet"
     assert all((root / c["data_files"]).is_file() for c in meta["configs"])
     assert "## Steering" in card and "| **steering** |" in card and "| beyond tau_a |" in card
+    assert "## Recordings left out\n\nNone: every ingested recording is in the dataset.\n" in card
 
 
 def test_every_decision_frame_is_stored_exactly(built):

@@ -133,7 +133,7 @@ def labels(
 
 @app.command(rich_help_panel=PANEL)
 def split(
-    recordings: Path = _path("ingested recordings table"),
+    recordings: Path = _path("the reviewed recordings table (review-import's, without those left out)"),
     decisions: Path = _path("decisions table"),
     out: Path = _path("folder of assignments.parquet and decisions.parquet"),
     params: Path = PARAMS,

@@ -6,8 +6,10 @@ Layout (replaced atomically as a whole):
   decisions (original with their split, augmented as train, one SplitDecision schema),
   episodes, the provenance of every label (recordings, the raw-file manifest, the command
   log ``frames``, proposals, reviewed instances, events, hulls, split assignments, augment
-  variants, pointmap_index) and frames_index (FrameLocation). Tables keyed by recording are
-  copied one recording at a time (one row group each).
+  variants, pointmap_index), frames_index (FrameLocation) and excluded_recordings (the
+  ingested recordings the review import left out, with the reason; their rows of the ingest
+  and proposal tables are not copied). Tables keyed by recording are copied one recording at
+  a time (one row group each).
 - ``frames/<recording_id>.npy``: uint8 (n, H, W, 3), the frames any decision of the
   recording (original or augmented) uses, in frame order, decoded from the video in a stream.
 - ``pointmaps/<episode_id>.npy``: the point-map files, hardlinked when possible, else copied.
@@ -29,7 +31,7 @@ import os
 import shutil
 import subprocess
 from collections import Counter, defaultdict
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -54,7 +56,7 @@ from schemas.augment import AugmentVariant
 from schemas.dataset import DATASET_TABLES, FrameLocation
 from schemas.errors import EndoCausalError
 from schemas.pointmaps import PointMapIndex
-from schemas.records import Decision, Episode, Record, RecordingMetadata
+from schemas.records import Decision, Episode, ExcludedRecording, Record, RecordingMetadata
 from schemas.split import SplitAssignment, SplitDecision
 from schemas.tables import read_records, write_table, write_table_by_group
 from schemas.vocab import ORIGINAL, STEERING_ACTIONS, MotionAction, NavigationState, Split
@@ -80,7 +82,7 @@ class Inputs:
     def copied_tables(self) -> dict[str, Path]:
         """The dataset tables copied from a stage output, by table name."""
         return {
-            "recordings": self.ingest / "recordings.parquet",
+            "recordings": self.review / "recordings.parquet",  # the ingested ones the review kept
             "manifest": self.ingest / "manifest.parquet",
             "frames": self.ingest / "frames.parquet",
             "proposals": self.proposals / "proposals.parquet",
@@ -153,13 +155,16 @@ def _all_decisions(inputs: Inputs, splits: Mapping[str, Split]) -> list[SplitDec
     return rows
 
 
-def _copy_table(source: Path, model: type[Record], target: Path, recording_ids: Sequence[str]) -> None:
-    """Validate and copy one table; one recording at a time when it is keyed by recording."""
+def _copy_table(
+    source: Path, model: type[Record], target: Path, recording_ids: Sequence[str], left_out: Collection[str]
+) -> None:
+    """Validate and copy one table; one recording at a time when it is keyed by recording, the
+    rows of the recordings ``left_out`` dropped."""
     if model.SORT_KEY[:1] != ("recording_id",):
         write_table(read_records(source, model), model, target)
         return
     present = pq.read_table(source, columns=["recording_id"]).column("recording_id")
-    if unknown := sorted(set(pc.unique(present).to_pylist()) - set(recording_ids)):
+    if unknown := sorted(set(pc.unique(present).to_pylist()) - set(recording_ids) - set(left_out)):
         raise AssembleError(f"{source}: rows of recordings that were not ingested: {', '.join(unknown)}")
     groups = (read_records(source, model, {"recording_id": r}) for r in sorted(recording_ids))
     write_table_by_group(groups, model, target)
@@ -292,7 +297,22 @@ def _front_matter(info: Mapping[str, Any], license_id: str) -> str:
     return "---\n" + yaml.safe_dump(meta, sort_keys=False) + "---\n\n"
 
 
-def _card(info: Mapping[str, Any], stats: Mapping[str, Any], license_id: str) -> str:
+def _left_out_card(excluded: Sequence[ExcludedRecording]) -> str:
+    """The card's section on the ingested recordings that are not in the dataset, and why."""
+    if not excluded:
+        return "None: every ingested recording is in the dataset.\n"
+    lines = [f"- `{e.recording_id}`: " + (f"`{e.file}`: " if e.file else "") + e.reason for e in excluded]
+    return (
+        f"{len(excluded)} ingested recording(s) have no review the (lenient) review import could read and are not "
+        "in the dataset; `tables/excluded_recordings.parquet` and the review import's report say the same:\n\n"
+        + "\n".join(lines)
+        + "\n"
+    )
+
+
+def _card(
+    info: Mapping[str, Any], stats: Mapping[str, Any], license_id: str, excluded: Sequence[ExcludedRecording]
+) -> str:
     counts = info["counts"]
     rows = "\n".join(f"| {s} | {len(info['splits'][s])} | {counts['decisions'][s]} |" for s in (x.value for x in Split))
     fields = "\n".join(f"- `{name}`: {kind}" for name, kind in info["features"]["decisions"].items())
@@ -313,6 +333,9 @@ transform parameters and rendered on load.
 Episodes: {counts["episodes"]["original"]} original, {counts["episodes"]["augmented"]} augmented;
 frames stored: {counts["frames"]}; point-map views: {counts["pointmap_views"]}.
 
+## Recordings left out
+
+{_left_out_card(excluded)}
 ## Fields of `tables/decisions.parquet`
 
 {fields}
@@ -331,8 +354,9 @@ Every label traces back through the tables: `recordings` and `manifest` (sha256 
 file), the command log `frames`, `proposals` (backend, model, checkpoint hash, prompt, score),
 the reviewed `instances` (tool, reviewer, time, status, IoU to the proposal), `hulls`,
 `events`, `split_assignments`, `augment_variants` (every augmentation parameter) and
-`pointmap_index` (estimator, model and checkpoint). `endocausal provenance EPISODE STEP`
-prints the chain of one sample; `endocausal audit` re-verifies the whole dataset.
+`pointmap_index` (estimator, model and checkpoint); `excluded_recordings` names the ingested
+recordings left out. `endocausal provenance EPISODE STEP` prints the chain of one sample;
+`endocausal audit` re-verifies the whole dataset, every raw recording in it or left out.
 
 ## Loading
 
@@ -348,7 +372,8 @@ sample = train[0]  # image, history, instruction, clip, targets
 
 def assemble(inputs: Inputs, out_dir: Path, params: Params, project: Path = Path(".")) -> dict[str, Any]:
     """Build the dataset into ``out_dir`` (replaced atomically) and return its info.json."""
-    recordings = read_records(inputs.ingest / "recordings.parquet", RecordingMetadata)
+    recordings = read_records(inputs.review / "recordings.parquet", RecordingMetadata)
+    excluded = read_records(inputs.review / "excluded.parquet", ExcludedRecording)
     splits = {a.recording_id: a.split for a in read_records(inputs.split / "assignments.parquet", SplitAssignment)}
     decisions = _all_decisions(inputs, splits)
     episodes = read_records(inputs.labels / "episodes.parquet", Episode)
@@ -367,9 +392,10 @@ def assemble(inputs: Inputs, out_dir: Path, params: Params, project: Path = Path
             directory.mkdir(parents=True)
         write_table(decisions, SplitDecision, out.table("decisions"))
         write_table(episodes, Episode, out.table("episodes"))
-        recording_ids = [m.recording_id for m in recordings]
+        recording_ids, left_out = [m.recording_id for m in recordings], [e.recording_id for e in excluded]
         for name, source in inputs.copied_tables().items():
-            _copy_table(source, DATASET_TABLES[name], out.table(name), recording_ids)
+            _copy_table(source, DATASET_TABLES[name], out.table(name), recording_ids, left_out)
+        write_table(excluded, ExcludedRecording, out.table("excluded_recordings"))
         write_table(views, PointMapIndex, out.table("pointmap_index"))
         write_table(locations, FrameLocation, out.table("frames_index"))
 
@@ -415,5 +441,5 @@ def assemble(inputs: Inputs, out_dir: Path, params: Params, project: Path = Path
         _write_json(out.params, dataset_params(params))
         _write_json(out.stats, stats)
         _write_plots(out.plots_dir, stats, sorted(episodes, key=lambda e: e.episode_id))
-        out.card.write_text(_card(info, stats, params.assemble.license))
+        out.card.write_text(_card(info, stats, params.assemble.license, excluded))
     return info

@@ -39,13 +39,14 @@ def _decisions(batches: Iterator[tuple[list[Decision], Episode]], episodes: list
 def label(
     hulls: Path, review_dir: Path, ingest_dir: Path, out_dir: Path, labels: LabelParams, executor: ExecutorParams
 ) -> tuple[int, int]:
-    """Decisions and episodes tables for every recording; returns (episodes, decisions).
+    """Decisions and episodes tables for every reviewed recording (the review import's
+    ``recordings.parquet``: not those it left out); returns (episodes, decisions).
 
     Episodes are labelled in parallel and written one at a time, in recording order, so
     memory holds a few episodes, not the dataset.
     """
     recordings = sorted(  # in episode order: the decisions table is written episode by episode
-        read_records(ingest_dir / "recordings.parquet", RecordingMetadata), key=lambda m: episode_id(m.recording_id)
+        read_records(review_dir / "recordings.parquet", RecordingMetadata), key=lambda m: episode_id(m.recording_id)
     )
 
     jobs = [_Job(m, hulls, review_dir, ingest_dir, labels) for m in recordings]

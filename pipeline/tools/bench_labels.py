@@ -118,24 +118,22 @@ def generate(out: Path, episodes: int, frames: int, width: int, height: int, see
     ingest.mkdir(parents=True, exist_ok=True)
     review.mkdir(parents=True, exist_ok=True)
     ids = [f"bench-{i:04d}" for i in range(episodes)]
-    write_table(
-        [
-            RecordingMetadata(
-                recording_id=r,
-                organ=(Organ.ESOPHAGUS, Organ.COLON)[i % 2],
-                fps=20,
-                width=width,
-                height=height,
-                frame_count=frames,
-                intrinsics=Intrinsics(fx=100, fy=100, cx=0, cy=0),
-                source=RecordingSource.SIMULATED,
-                device="bench",
-            )
-            for i, r in enumerate(ids)
-        ],
-        RecordingMetadata,
-        ingest / "recordings.parquet",
-    )
+    recordings = [
+        RecordingMetadata(
+            recording_id=r,
+            organ=(Organ.ESOPHAGUS, Organ.COLON)[i % 2],
+            fps=20,
+            width=width,
+            height=height,
+            frame_count=frames,
+            intrinsics=Intrinsics(fx=100, fy=100, cx=0, cy=0),
+            source=RecordingSource.SIMULATED,
+            device="bench",
+        )
+        for i, r in enumerate(ids)
+    ]
+    for directory in (ingest, review):  # the review import keeps every recording
+        write_table(recordings, RecordingMetadata, directory / "recordings.parquet")
     write_table([e for r in ids for e in _events(r, frames)], Event, review / "events.parquet")
     frame_schema, inst_schema = arrow_schema(FrameRecord), arrow_schema(InstanceAnnotation)
     instances = 0
