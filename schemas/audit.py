@@ -29,7 +29,10 @@ class AuditCheck(StrEnum):
 CHECK_DESCRIPTIONS: dict[AuditCheck, str] = {
     AuditCheck.SCHEMA: "every table present and valid against its record model, row by row",
     AuditCheck.INFO: "meta/info.json (counts, splits, params hash, version) against the tables and meta/params.json",
-    AuditCheck.RAW: "raw files against the manifest (size, sha256); recordings and command log against the raw files",
+    AuditCheck.RAW: (
+        "raw files against the manifest (size, sha256); recordings and command log against the raw files; "
+        "every raw recording in the dataset or left out with its reason"
+    ),
     AuditCheck.FRAMES: "the frames index against the decisions; frames/<recording>.npy shapes",
     AuditCheck.SPLIT: "split assignments re-derived from the seed; every decision in its recording's split; leakage",
     AuditCheck.EVENTS: "each recording's event timeline in SPEC 3.5 order, each required event once",

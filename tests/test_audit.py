@@ -1,31 +1,36 @@
 """The audit on the tiny assembled dataset: a clean build passes (as the DVC stage), and every
 tampering - an action, an event, a split, a raw byte, a transform, a point map, a table - is
-caught with the episode named."""
+caught with the episode named. A recording a lenient review import left out, with its reason,
+passes; one missing without a reason is caught."""
 
 from __future__ import annotations
 
 import json
+import shutil
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 import yaml
 from typer.testing import CliRunner
 
 from pipeline.audit import audit
+from pipeline.audit.raw import raw_check
 from pipeline.audit.report import write_report
 from pipeline.cli import app
 from pipeline.config import load_params
+from pipeline.core.dataset_layout import open_dataset
 from schemas.audit import AuditCheck
 from schemas.augment import AugmentVariant
 from schemas.pointmaps import PointMapIndex
-from schemas.records import Event, Record
+from schemas.records import Event, ExcludedRecording, Record, RecordingMetadata
 from schemas.split import SplitDecision
 from schemas.tables import read_records, write_table
 from schemas.vocab import EventType, MotionAction, Split
 from tests.dataset_fixtures import dataset_copy
-from tests.project_copy import run
+from tests.project_copy import run, set_params
 
 
 @pytest.fixture(scope="module")
@@ -241,3 +246,47 @@ def test_the_report_goes_beside_the_audited_dataset_and_never_over_another_ones(
     )
     assert refused.exit_code == 1 and f"holds the audit of {dataset.resolve()}" in refused.output
     assert (own / "summary.json").read_bytes() == before, "the other run's report is untouched"
+
+
+@pytest.fixture(scope="module")
+def left_out(dataset_project: Path, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
+    """The project rebuilt from review_import on, leniently, with one recording's reviewed CVAT
+    file truncated (in a review.dir of its own, as at the lab): (project, that recording)."""
+    project = tmp_path_factory.mktemp("left-out") / "project"
+    shutil.copytree(dataset_project, project, symlinks=True)
+    reviewed = project / "data/reviewed/cvat"
+    shutil.copytree(project / "data/annotations/cvat", reviewed)
+    broken = sorted(reviewed.glob("*.xml"))[0]
+    broken.write_bytes(broken.read_bytes()[: broken.stat().st_size // 2])
+    set_params(project, review={"dir": "data/reviewed/cvat", "lenient": True}, augment={"variants": 1})
+    run(["dvc", "repro", "assemble"], project)
+    return project, broken.stem
+
+
+def test_a_recording_left_out_with_its_reason_passes_and_one_left_out_without_is_caught(left_out, params_file):
+    project, recording = left_out
+    dataset, raw, file = project / "data/endocausal", project / "data/raw", f"data/reviewed/cvat/{recording}.xml"
+    tables = dataset / "tables"
+    kept = read_records(tables / "recordings.parquet", RecordingMetadata)
+    assert len(kept) == 1 and kept[0].recording_id != recording
+    for name in ("decisions", "episodes", "manifest", "frames", "proposals", "frames_index", "split_assignments"):
+        ids = pq.read_table(tables / f"{name}.parquet", columns=["recording_id"]).column("recording_id").to_pylist()
+        assert ids and recording not in ids, name
+    assert not (dataset / "frames" / f"{recording}.npy").exists()
+    [excluded] = read_records(tables / "excluded_recordings.parquet", ExcludedRecording)
+    assert (excluded.recording_id, excluded.file) == (recording, file)
+    assert excluded.reason.startswith("XML document: malformed XML: ")
+    assert f"- `{recording}`: `{file}`: {excluded.reason}" in (dataset / "README.md").read_text()
+    assert f"- {recording}: {file}: {excluded.reason}" in (project / "data/review/report.md").read_text()
+
+    params = load_params(params_file)
+    result = audit(dataset, raw, params)
+    assert result.passed, "\n".join(map(str, result.violations))
+    write_table([], ExcludedRecording, tables / "excluded_recordings.parquet")
+    [missing] = raw_check(open_dataset(dataset, raw), params.executor).violations
+    assert (missing.table, missing.episode, missing.row, missing.found) == (
+        "recordings",
+        f"{recording}-original",
+        str(raw / recording),
+        "missing",
+    )

@@ -1,5 +1,6 @@
-"""Audit of the raw recordings: every file against the manifest (size, sha256), and the
-recordings and command-log tables against the raw metadata.json and commands.csv they came from."""
+"""Audit of the raw recordings: every file against the manifest (size, sha256), the recordings
+and command-log tables against the raw metadata.json and commands.csv they came from, and every
+recording directory of the raw root in the dataset or left out of it with its reason."""
 
 from __future__ import annotations
 
@@ -12,11 +13,11 @@ from pipeline.config import ExecutorParams
 from pipeline.core.dataset_layout import DatasetDir
 from pipeline.core.executor import map_episodes
 from pipeline.core.labelling import episode_id
-from pipeline.core.raw_checks import load_commands, load_metadata
+from pipeline.core.raw_checks import IngestError, discover_recordings, load_commands, load_metadata
 from pipeline.core.raw_layout import COMMANDS, METADATA, RAW_FILES
 from schemas.atomic import sha256_file
 from schemas.audit import AuditCheck, Violation
-from schemas.records import FrameRecord, ManifestEntry, RecordingMetadata
+from schemas.records import ExcludedRecording, FrameRecord, ManifestEntry, RecordingMetadata
 from schemas.tables import read_records
 
 
@@ -102,8 +103,49 @@ def _recording_job(job: _RecordingJob) -> list[Violation]:
     return _file_violations(job) + _source_violations(job)
 
 
+def _coverage_violations(ds: DatasetDir, recordings: set[str]) -> list[Violation]:
+    """A raw recording neither in the dataset nor left out with its reason, or one both in it and left out."""
+    excluded = {e.recording_id for e in read_records(ds.layout.table("excluded_recordings"), ExcludedRecording)}
+    try:
+        raw = {directory.name for directory in discover_recordings(ds.raw)}
+    except IngestError as exc:
+        return [
+            Violation(
+                check=AuditCheck.RAW,
+                table="recordings",
+                field="raw root",
+                expected="a directory of recording directories",
+                found=str(exc),
+            )
+        ]
+    missing = [
+        Violation(
+            check=AuditCheck.RAW,
+            table="recordings",
+            episode=episode_id(r),
+            row=str(ds.raw / r),
+            field="row",
+            expected="the raw recording, or its row in excluded_recordings with the reason",
+            found="missing",
+        )
+        for r in sorted(raw - recordings - excluded)
+    ]
+    return missing + [
+        Violation(
+            check=AuditCheck.RAW,
+            table="excluded_recordings",
+            episode=episode_id(r),
+            field="recording_id",
+            expected="a recording left out of the dataset",
+            found="in the recordings table too",
+        )
+        for r in sorted(excluded & recordings)
+    ]
+
+
 def raw_check(ds: DatasetDir, executor: ExecutorParams) -> CheckResult:
-    """Every recording's raw files (hashed in parallel, one recording per worker)."""
+    """Every recording's raw files (hashed in parallel, one recording per worker), and every raw
+    recording accounted for."""
     entries: dict[str, list[ManifestEntry]] = defaultdict(list)
     for entry in read_records(ds.layout.table("manifest"), ManifestEntry):
         entries[entry.recording_id].append(entry)
@@ -112,7 +154,7 @@ def raw_check(ds: DatasetDir, executor: ExecutorParams) -> CheckResult:
         _RecordingJob(r, recordings.get(r), tuple(entries.get(r, ())), ds.raw, ds.layout.table("frames"))
         for r in sorted(set(entries) | set(recordings))
     ]
-    result = CheckResult()
+    result = CheckResult(_coverage_violations(ds, set(recordings)))
     for found in map_episodes(_recording_job, jobs, executor, "audit raw"):
         result.violations += found
     result.checked["raw files"] = sum(len(v) for v in entries.values())

@@ -22,7 +22,7 @@ from schemas.audit import AuditCheck, Violation
 _LABEL_INPUTS = ("recordings", "hulls", "events", "frames", "instances", "decisions", "episodes")
 NEEDS: dict[AuditCheck, tuple[str, ...]] = {
     AuditCheck.INFO: ("recordings", "episodes", "decisions", "split_assignments", "frames_index", "pointmap_index"),
-    AuditCheck.RAW: ("manifest", "recordings", "frames"),
+    AuditCheck.RAW: ("manifest", "recordings", "frames", "excluded_recordings"),
     AuditCheck.FRAMES: ("decisions", "recordings", "frames_index"),
     AuditCheck.SPLIT: ("recordings", "split_assignments", "decisions"),
     AuditCheck.EVENTS: ("recordings", "events"),
