@@ -151,7 +151,7 @@ stages:
       - data/review_tasks
 
   review_import:
-    desc: The annotators' reviewed files (review.dir, a tracked input) matched to the proposals
+    desc: The annotators' reviewed files (review.dir, a tracked input) matched to the proposals; the recordings kept and those left out
     cmd: endocausal review-import --params params.yaml --reviewed ${review.dir} --ingest data/ingest --proposals data/proposals/proposals.parquet --out data/review
     deps:
       - ${review.dir}
@@ -252,9 +252,9 @@ stages:
 
   split:
     desc: Train / val / test by original recording, stratified by organ; fails on leakage (SPEC 3.14)
-    cmd: endocausal split --params params.yaml --recordings data/ingest/recordings.parquet --decisions data/labels/decisions.parquet --out data/split
+    cmd: endocausal split --params params.yaml --recordings data/review/recordings.parquet --decisions data/labels/decisions.parquet --out data/split
     deps:
-      - data/ingest
+      - data/review
       - data/labels/decisions.parquet
       - pipeline/cli/__init__.py
       - pipeline/cli/app.py

@@ -87,7 +87,7 @@ def review_import(
     reviewed: Path = typer.Option(None, help="reviewed files (default: params review.dir)"),
     ingest_dir: Path = _path("ingest outputs", "--ingest"),
     proposals: Path = _path("proposals table"),
-    out: Path = _path("reviewed instances, events and report"),
+    out: Path = _path("reviewed instances, events, the recordings kept and left out, and the report"),
     lenient: bool = typer.Option(None, "--lenient/--strict", help="quarantine bad elements (default: params)"),
     params: Path = PARAMS,
 ) -> None:
@@ -133,7 +133,7 @@ def labels(
 
 @app.command(rich_help_panel=PANEL)
 def split(
-    recordings: Path = _path("ingested recordings table"),
+    recordings: Path = _path("the reviewed recordings table (review-import's, without those left out)"),
     decisions: Path = _path("decisions table"),
     out: Path = _path("folder of assignments.parquet and decisions.parquet"),
     params: Path = PARAMS,
