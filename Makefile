@@ -3,7 +3,7 @@
 #
 # Every environment installs from a lock with hashes (requirements/*.lock, for CPython 3.11
 # on x86_64 Linux), so two machines a month apart get the same packages. To change a pin:
-# edit pyproject.toml (main environment) or requirements/*.in (the other two), run
+# edit pyproject.toml (main environment) or requirements/*.in (the others), run
 # `make lock`, and commit the changed locks; the next `make` reinstalls what a lock changed.
 # `make lock` keeps every other pin; `make lock LOCK_ARGS=--upgrade` moves them all forward.
 PYTHON ?= python3.11
@@ -39,8 +39,8 @@ test: $(STAMP)
 	$(PYTEST)
 	$(MAKE) test-slow
 
-## The slow end-to-end tests, with the two environments and the browser they run against.
-test-slow: $(STAMP) labelstudio-env da3-env chromium
+## The slow end-to-end tests, with the environments and the browser they run against.
+test-slow: $(STAMP) labelstudio-env da3-env lerobot-env chromium
 	$(PYTEST) -m slow
 
 ## Throughput benchmarks (never asserted in tests).
@@ -91,6 +91,22 @@ $(DA3_STAMP): requirements/da3.lock requirements/da3-nodeps.lock
 	$(DA3_VENV)/bin/pip install --quiet --require-hashes --no-deps -r requirements/da3-nodeps.lock
 	touch $(DA3_STAMP)
 
+## LeRobot with its own pins, for the slow test that reads our LeRobot export with
+## LeRobotDataset (tests/test_lerobot_reader.py), in an environment of its own (about 8 GB,
+## 9 minutes to build here): LeRobot pins torch<2.11, which PyPI has only as the CUDA build
+## (4.3 GB of the 8 are CUDA libraries); requirements/lerobot.in.
+LR_VENV  := .venv-lerobot
+LR_STAMP := $(LR_VENV)/.installed
+
+.PHONY: lerobot-env
+lerobot-env: $(LR_STAMP)
+
+$(LR_STAMP): requirements/lerobot.lock
+	$(PYTHON) -m venv $(LR_VENV)
+	$(LR_VENV)/bin/pip install --quiet --require-hashes -r requirements/lerobot.lock
+	$(LR_VENV)/bin/pip check
+	touch $(LR_STAMP)
+
 ## Re-resolve the locks from pyproject.toml and requirements/*.in (needs PyPI). uv, a pinned
 ## release in a venv of its own, only resolves; pip installs.
 UV       := $(VENV)/tools/bin/uv
@@ -106,3 +122,4 @@ lock: $(UV)
 	$(LOCK) requirements/labelstudio.in -o requirements/labelstudio.lock
 	$(LOCK) requirements/da3.in -o requirements/da3.lock
 	$(LOCK) requirements/da3-nodeps.in --no-deps -o requirements/da3-nodeps.lock
+	$(LOCK) requirements/lerobot.in -o requirements/lerobot.lock
