@@ -79,16 +79,18 @@ def port_in_use(port: int) -> bool:
         return s.connect_ex(("127.0.0.1", port)) == 0
 
 
-def healthy(url: str) -> bool:
+def healthy(url: str, timeout_s: float = 2.0) -> bool:
     try:
-        with urllib.request.urlopen(f"{url}/health", timeout=2) as response:
+        with urllib.request.urlopen(f"{url}/health", timeout=timeout_s) as response:
             return response.status == 200
     except (urllib.error.URLError, OSError):
         return False
 
 
 def require_server(url: str) -> None:
-    if not healthy(url):
+    """Fail unless a server answers ``/health``; a busy one gets 30 s to answer (Label Studio's
+    development server took over 2 s on a loaded 2-core machine)."""
+    if not healthy(url, timeout_s=30.0):
         raise LabelStudioError(
             f"no Label Studio answers at {url}/health: start it with `endocausal review serve` (or pass --url)"
         )

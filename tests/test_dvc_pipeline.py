@@ -82,18 +82,18 @@ def _assert_relabelled_by_the_rule(before: list[Decision], after: list[Decision]
 @pytest.fixture(scope="module")
 def project(tmp_path_factory) -> Path:
     """The project copy at CI sizes: the full repro trains, evaluates and runs four policies'
-    trials. Recordings cut at 360 frames (90 decisions: training and the evaluation's replay
-    are as long as the longest episode), one augmented variant per recording, one seen and one
-    unseen trial per organ, trials cut at 20 decisions (the stages are checked here, not
-    success: an expert trial needs about 75, and tests/test_robot_trial.py checks that it
-    succeeds), 128 new tokens at most (the copy's longest target was 105: the budget guard
-    checks it) and one timed decision in the policy benchmark."""
+    trials. One augmented variant per recording, one seen and one unseen trial per organ,
+    trials cut at 20 decisions (the stages are checked here, not success: an expert trial
+    needs about 75, and tests/test_robot_trial.py checks that it succeeds), 128 new tokens at
+    most (the copy's longest target was 105: the budget guard checks it) and one timed
+    decision in the policy benchmark. (The recordings cannot be cut shorter with
+    ``sample.max_frames``: an episode must reach the stenosis, 360 frames are too few.)"""
     project = copy_project(tmp_path_factory.mktemp("project"))
     train = yaml.safe_load((project / "params.yaml").read_text())["train"]
     train["latency"]["decisions"] = 1
     train["decode"]["max_new_tokens"] = 128
     trials = {"trials_per_procedure": 1, "unseen_trials_per_procedure": 1}
-    set_params(project, sample={"max_frames": 360}, augment={"variants": 1}, runtime={"max_decisions": 20})
+    set_params(project, augment={"variants": 1}, runtime={"max_decisions": 20})
     set_params(project, robot_trial=trials, train=train)
     run(["git", "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qam", "CI sizes"], project)
     return project
