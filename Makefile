@@ -47,9 +47,10 @@ test-fast: $(STAMP)
 ## The environments and the browser the slow tests run against.
 slow-envs: labelstudio-env da3-env lerobot-env chromium
 
-## The slow end-to-end tests.
+## The slow end-to-end tests: the DVC end-to-end test on one worker, the others on the other
+## (tests/conftest.py groups them).
 test-slow: $(STAMP) slow-envs
-	$(PYTEST) -m slow
+	$(PYTEST) -m slow --dist loadgroup
 
 ## Throughput benchmarks (never asserted in tests).
 bench: $(STAMP)

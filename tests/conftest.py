@@ -86,3 +86,14 @@ def dataset_project(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from tests.dataset_fixtures import build_dataset_project
 
     return build_dataset_project(tmp_path_factory.mktemp("dataset"))
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """For the slow run (`make test-slow`, ``--dist loadgroup``): the DVC end-to-end test is a
+    group of its own and every other slow test one group, so each worker takes one and none
+    waits queued behind the end-to-end test (pytest-xdist hands each worker two work units
+    up front)."""
+    for item in items:
+        if item.get_closest_marker("slow"):
+            group = "dvc-e2e" if item.path.name == "test_dvc_pipeline.py" else "beside-dvc-e2e"
+            item.add_marker(pytest.mark.xdist_group(group))
