@@ -12,6 +12,11 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 RUN    := PATH="$(CURDIR)/$(BIN):$$PATH"
 
+# pip keeps no cache of what it downloads: the locks pin every file, a rebuild downloads
+# again, and the cache of the four environments (LeRobot's CUDA torch alone is 3 GB of
+# wheels) would double their footprint on a CI disk.
+export PIP_NO_CACHE_DIR := 1
+
 .PHONY: demo test test-fast slow-envs test-slow bench lock clean-env
 
 $(BIN)/python:
@@ -44,8 +49,11 @@ test: $(STAMP)
 test-fast: $(STAMP)
 	$(PYTEST)
 
-## The environments and the browser the slow tests run against.
-slow-envs: labelstudio-env da3-env lerobot-env chromium
+## The environments and the browser the slow tests run against, built one after another
+## (beside the fast suite, not beside each other): two half-unpacked torch installs at once
+## filled a CI disk.
+slow-envs:
+	$(MAKE) -j1 labelstudio-env da3-env lerobot-env chromium
 
 ## The slow end-to-end tests: the DVC end-to-end test on one worker, the others on the other
 ## (tests/conftest.py groups them).
@@ -85,19 +93,22 @@ export PLAYWRIGHT_SKIP_BROWSER_DOWNLOAD := 1
 chromium:
 	@test -x $(CHROMIUM) || { $(SUDO) apt-get update && $(SUDO) apt-get install -y chromium chromium-driver; }
 
-## Depth Anything 3 for the da3 point-map backend, in an environment of its own (about 6 GB,
-## mostly torch). Its declared pins conflict with ours, so depth-anything-3 and evo install
-## without dependencies (da3-nodeps.lock) next to what they need (da3.lock); see da3.in.
+## Depth Anything 3 for the da3 point-map backend, in an environment of its own. Its declared
+## pins conflict with ours, so depth-anything-3 and evo install without dependencies
+## (da3-nodeps.lock) next to what they need (da3.lock); see da3.in. Its torch is the main
+## environment's (the same wheels, 5.5 GB with the CUDA libraries): util-linux's hardlink
+## makes the identical files one copy on disk, so the environment adds about 0.6 GB.
 DA3_VENV  := .venv-da3
 DA3_STAMP := $(DA3_VENV)/.installed
 
 .PHONY: da3-env
 da3-env: $(DA3_STAMP)
 
-$(DA3_STAMP): requirements/da3.lock requirements/da3-nodeps.lock
+$(DA3_STAMP): requirements/da3.lock requirements/da3-nodeps.lock | $(STAMP)
 	$(PYTHON) -m venv $(DA3_VENV)
 	$(DA3_VENV)/bin/pip install --quiet --require-hashes -r requirements/da3.lock
 	$(DA3_VENV)/bin/pip install --quiet --require-hashes --no-deps -r requirements/da3-nodeps.lock
+	hardlink --quiet $(VENV)/lib $(DA3_VENV)/lib
 	touch $(DA3_STAMP)
 
 ## LeRobot with its own pins, for the slow test that reads our LeRobot export with
