@@ -108,7 +108,7 @@ $(DA3_STAMP): requirements/da3.lock requirements/da3-nodeps.lock | $(STAMP)
 	$(PYTHON) -m venv $(DA3_VENV)
 	$(DA3_VENV)/bin/pip install --quiet --require-hashes -r requirements/da3.lock
 	$(DA3_VENV)/bin/pip install --quiet --require-hashes --no-deps -r requirements/da3-nodeps.lock
-	hardlink --quiet $(VENV)/lib $(DA3_VENV)/lib
+	hardlink --quiet --content $(VENV)/lib $(DA3_VENV)/lib
 	touch $(DA3_STAMP)
 
 ## LeRobot with its own pins, for the slow test that reads our LeRobot export with
