@@ -51,9 +51,10 @@ test-fast: $(STAMP)
 
 ## The environments and the browser the slow tests run against, built one after another
 ## (beside the fast suite, not beside each other): two half-unpacked torch installs at once
-## filled a CI disk.
+## filled a CI disk. DA3 first: its torch becomes hard links to the main environment's before
+## LeRobot's own torch arrives.
 slow-envs:
-	$(MAKE) -j1 labelstudio-env da3-env lerobot-env chromium
+	$(MAKE) -j1 da3-env labelstudio-env lerobot-env chromium
 
 ## The slow end-to-end tests: the DVC end-to-end test on one worker, the others on the other
 ## (tests/conftest.py groups them).
