@@ -26,6 +26,7 @@ stages:
       - pipeline/phantom/raster.py
       - pipeline/phantom/recordings.py
       - pipeline/phantom/render.py
+      - pipeline/phantom/shifts.py
       - pipeline/phantom/simulator.py
       - pipeline/phantom/teleop.py
       - pipeline/rules/__init__.py
@@ -598,6 +599,7 @@ stages:
         - pipeline/phantom/raster.py
         - pipeline/phantom/recordings.py
         - pipeline/phantom/render.py
+        - pipeline/phantom/shifts.py
         - pipeline/phantom/simulator.py
         - pipeline/phantom/teleop.py
         - pipeline/pointmaps/__init__.py
@@ -1087,6 +1089,7 @@ stages:
       - pipeline/phantom/raster.py
       - pipeline/phantom/recordings.py
       - pipeline/phantom/render.py
+      - pipeline/phantom/shifts.py
       - pipeline/phantom/simulator.py
       - pipeline/phantom/teleop.py
       - pipeline/pointmaps/__init__.py
@@ -1151,6 +1154,128 @@ stages:
       - reports/robot_trial/stenovla
     metrics:
       - metrics/robot_trial_stenovla.json:
+          cache: false
+
+  zero_shot:
+    desc: "The trained StenoVLA-3D, unchanged, under the four zero-shot domain shifts: the test recordings re-simulated (open loop) and the seen trials (closed loop) under each (the paper's Table III)"
+    cmd: endocausal zero-shot --policy stenovla --checkpoint models/stage2 --dataset data/endocausal --params params.yaml --out reports/zero_shot --table reports/table_zero_shot.md --metrics metrics/zero_shot.json
+    deps:
+      - data/endocausal
+      - models/stage2
+      - ${train.backbone.checkpoint}
+      - annotator/coco.py
+      - annotator/cvat.py
+      - annotator/cvat_import.py
+      - annotator/geometry.py
+      - annotator/labelstudio.py
+      - annotator/masks.py
+      - annotator/matching.py
+      - annotator/review.py
+      - pipeline/cli/__init__.py
+      - pipeline/cli/app.py
+      - pipeline/cli/stages.py
+      - pipeline/config.py
+      - pipeline/config_base.py
+      - pipeline/core
+      - pipeline/evaluation/open_loop.py
+      - pipeline/evaluation/scores.py
+      - pipeline/evaluation/table_i.py
+      - pipeline/evaluation/trials.py
+      - pipeline/evaluation/zero_shot_table.py
+      - pipeline/phantom/anatomy.py
+      - pipeline/phantom/annotate.py
+      - pipeline/phantom/camera.py
+      - pipeline/phantom/episode.py
+      - pipeline/phantom/progress.py
+      - pipeline/phantom/raster.py
+      - pipeline/phantom/recordings.py
+      - pipeline/phantom/render.py
+      - pipeline/phantom/shifts.py
+      - pipeline/phantom/simulator.py
+      - pipeline/phantom/teleop.py
+      - pipeline/pointmaps/__init__.py
+      - pipeline/pointmaps/photometric.py
+      - pipeline/proposers
+      - pipeline/rules/__init__.py
+      - pipeline/rules/action.py
+      - pipeline/rules/geometry.py
+      - pipeline/rules/lesion_memory.py
+      - pipeline/rules/motor_command.py
+      - pipeline/rules/opening_shape.py
+      - pipeline/rules/output_format.py
+      - pipeline/rules/point_map_pack.py
+      - pipeline/rules/reasoning.py
+      - pipeline/rules/reconstruction.py
+      - pipeline/rules/report.py
+      - pipeline/rules/safety.py
+      - pipeline/rules/timeline.py
+      - pipeline/runtime
+      - pipeline/stages/assemble.py
+      - pipeline/stages/augment.py
+      - pipeline/stages/dataset_chain.py
+      - pipeline/stages/evaluate.py
+      - pipeline/stages/hulls.py
+      - pipeline/stages/ingest.py
+      - pipeline/stages/labels.py
+      - pipeline/stages/pointmaps.py
+      - pipeline/stages/propose.py
+      - pipeline/stages/review_import.py
+      - pipeline/stages/robot_trial.py
+      - pipeline/stages/sample.py
+      - pipeline/stages/split.py
+      - pipeline/stages/zero_shot.py
+      - schemas/arrow.py
+      - schemas/atomic.py
+      - schemas/augment.py
+      - schemas/dataset.py
+      - schemas/errors.py
+      - schemas/pointmaps.py
+      - schemas/records.py
+      - schemas/split.py
+      - schemas/tables.py
+      - schemas/vocab.py
+      - training/checkpoint.py
+      - training/config.py
+      - training/constrained.py
+      - training/dataset.py
+      - training/device.py
+      - training/errors.py
+      - training/frames.py
+      - training/fusion.py
+      - training/memory.py
+      - training/model.py
+      - training/pointmap_encoder.py
+      - training/policy.py
+      - training/prompting.py
+    params:
+      - seed
+      - executor
+      - sample
+      - phantom
+      - motors
+      - teleop
+      - ingest
+      - propose
+      - review
+      - labels
+      - split
+      - augment
+      - pointmaps
+      - assemble
+      - evaluate
+      - runtime.history
+      - runtime.max_decisions
+      - runtime.max_invalid_outputs
+      - robot_trial
+      - train.device
+      - train.decode
+      - train.prompt
+      - zero_shot
+    outs:
+      - reports/zero_shot
+      - reports/table_zero_shot.md
+    metrics:
+      - metrics/zero_shot.json:
           cache: false
 
   results:

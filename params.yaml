@@ -56,6 +56,7 @@ phantom:
   specular_strength: 0.55
   vignetting: 0.45
   noise_sigma: 0.012
+  shift: null             # a zero-shot domain shift of appearance or motion: the zero_shot stage sets one, the sample has none
   tip:                    # the simulated tip (pipeline/phantom/camera.py, simulator.py)
     entrance_bend_deg: 20.0       # entrance pose per recording: yaw and pitch uniform in +-20
     entrance_roll_deg: 180.0      # and the roll of the view, uniform in +-180
@@ -366,6 +367,29 @@ runtime:                  # the closed loop (pipeline/runtime): a decision every
     fy: 112.03
     cx: 159.5
     cy: 127.5
+
+zero_shot:                # endocausal zero-shot: the policy, unchanged, on the test recordings re-simulated and on trials under each shift
+  shifts: [texture, view, deformation, reflection]   # the paper's Table III, in its order
+  view:                   # another lens and a more bent entrance
+    fov_deg: 85.0         # horizontal field of view (the sample's: phantom.fov_deg 110)
+    entrance_bend_deg: 35.0   # entrance yaw and pitch uniform in +-this (the sample's: 20)
+  reflection:             # stronger, broader highlights and a flowing wet film that glints
+    specular_gain: 2.5    # times phantom.specular_strength
+    specular_shininess: 14.0  # replaces phantom.specular_shininess (40): broader highlights
+    glare: 0.8            # the wet film's glints
+    glare_speed_mm_per_frame: 0.6   # how fast the film flows along the wall
+  deformation:            # the wall moves and the folds deform; the ground truth is the moved wall's
+    amplitude: 0.14       # a peristaltic wave: radius change, fraction of the radius
+    period_frames: 32.0   # 1.6 s at 20 fps
+    wavelength_mm: 50.0
+    fold_amplitude: 0.1   # the cross-section ovalises by this fraction ...
+    fold_period_frames: 46.0   # ... with this period (2.3 s)
+  texture:                # a mucosa the training phantoms never had
+    hue_deg: 20.0         # hue rotated by this
+    saturation: 1.35      # saturation scaled by this
+    family: 0.7           # weight of an unseen texture family (a cellular crypt pattern)
+  max_decisions: 24       # open loop: the first 24 decisions of each re-simulated test episode (null: all; the demo's size)
+  trials_per_procedure: 1 # closed-loop trials per organ and shift, on the seen trials' phantoms (the demo's; the paper: 36)
 
 robot_trial:              # endocausal robot-trial --backend sim: closed-loop trials in the phantom simulator
   seed: 20261212          # draws each trial's motion seed (drift, noise), the unseen phantoms and the random policy's moves

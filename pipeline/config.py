@@ -18,7 +18,7 @@ from pipeline.config_base import Section
 from pipeline.rules.geometry import GeometryParams
 from pipeline.runtime.config import RuntimeParams
 from schemas.errors import EndoCausalError
-from schemas.vocab import InstanceClass, ProposerBackend, Split
+from schemas.vocab import DomainShift, InstanceClass, ProposerBackend, Split
 from training.config import TrainParams
 
 
@@ -102,6 +102,41 @@ class TipParams(Section):
     lookahead_radii: float = Field(2.0, gt=0, description="the way ahead: the centreline this many radii on")
 
 
+class ViewShift(Section):
+    """Zero-shot view shift: another lens (field of view) and a more bent entrance pose."""
+
+    fov_deg: float = Field(85.0, gt=10, lt=170, description="the shifted camera's horizontal field of view")
+    entrance_bend_deg: float = Field(35.0, ge=0, lt=90, description="entrance yaw and pitch, uniform in +-this")
+
+
+class ReflectionShift(Section):
+    """Zero-shot reflection shift: stronger, broader specular highlights and a moving wet film that glints."""
+
+    specular_gain: float = Field(2.5, ge=0, description="times phantom.specular_strength")
+    specular_shininess: float = Field(14.0, gt=0, description="replaces phantom.specular_shininess (lower: broader)")
+    glare: float = Field(0.8, ge=0, description="strength of the wet film's glints")
+    glare_speed_mm_per_frame: float = Field(0.6, ge=0, description="how fast the film flows along the wall")
+
+
+class DeformationShift(Section):
+    """Zero-shot deformation: the wall moves (a peristaltic wave) and the folds deform (the
+    cross-section ovalises), over time; the ground truth is the moved wall's."""
+
+    amplitude: float = Field(0.14, ge=0, lt=0.5, description="the wave's radius change, a fraction of the radius")
+    period_frames: float = Field(32.0, gt=0, description="the wave's period (frames: 1.6 s at 20 fps)")
+    wavelength_mm: float = Field(50.0, gt=0, description="the wave's length along the lumen")
+    fold_amplitude: float = Field(0.1, ge=0, lt=0.5, description="the cross-section's ovalisation, a fraction")
+    fold_period_frames: float = Field(46.0, gt=0, description="the ovalisation's period (frames)")
+
+
+class TextureShift(Section):
+    """Zero-shot texture shift: the mucosa's colour and a texture family the training phantoms never had."""
+
+    hue_deg: float = Field(20.0, ge=-180, le=180, description="the mucosa's hue rotated by this")
+    saturation: float = Field(1.35, ge=0, description="its saturation scaled by this")
+    family: float = Field(0.7, ge=0, le=1, description="weight of the unseen family (a cellular crypt pattern)")
+
+
 class PhantomParams(Section):
     fov_deg: float = Field(110.0, gt=10, lt=170)
     esophagus: OrganParams
@@ -122,6 +157,10 @@ class PhantomParams(Section):
     vignetting: float = Field(0.45, ge=0, le=1)
     noise_sigma: float = Field(0.012, ge=0)
     tip: TipParams = TipParams()
+    shift: ReflectionShift | DeformationShift | TextureShift | None = Field(
+        None,
+        description="a zero-shot domain shift of the appearance or motion (the zero_shot stage's; the sample has none)",
+    )
 
 
 class MotorParams(Section):
@@ -390,6 +429,21 @@ class RobotTrialParams(Section):
     )
 
 
+class ZeroShotParams(Section):
+    """The zero-shot stage (pipeline/stages/zero_shot.py): the test split's recordings re-simulated
+    and the seen trials rerun under each domain shift, the policy unchanged."""
+
+    shifts: tuple[DomainShift, ...] = Field(tuple(DomainShift), min_length=1, description="the shifts to run")
+    view: ViewShift = ViewShift()
+    reflection: ReflectionShift = ReflectionShift()
+    deformation: DeformationShift = DeformationShift()
+    texture: TextureShift = TextureShift()
+    max_decisions: int | None = Field(
+        24, ge=1, description="open loop: the first this many decisions of each re-simulated episode (null: all)"
+    )
+    trials_per_procedure: int = Field(1, ge=1, description="closed-loop trials per organ and shift (the paper: 36)")
+
+
 class EvaluateParams(Section):
     """Open-loop evaluation (pipeline/stages/evaluate.py): one split's recorded episodes, decoded by train.decode."""
 
@@ -421,6 +475,7 @@ class Params(Section):
     train: TrainParams = TrainParams()
     runtime: RuntimeParams = RuntimeParams()
     robot_trial: RobotTrialParams = RobotTrialParams()
+    zero_shot: ZeroShotParams = ZeroShotParams()
 
 
 class ParamsError(EndoCausalError, ValueError):

@@ -171,6 +171,15 @@ ORIGINAL = "original"
 """The variant name of a recorded (unaugmented) episode; augmented ones are aug-1 .. aug-n."""
 
 
+class DomainShift(StrEnum):
+    """A zero-shot domain shift of the simulated scene (the paper's Table III, in its order)."""
+
+    TEXTURE = "texture"  # mucosa colour and an unseen texture family
+    VIEW = "view"  # field of view and entrance pose
+    DEFORMATION = "deformation"  # wall motion and fold deformation over time
+    REFLECTION = "reflection"  # stronger, moving specular highlights and wet-surface glare
+
+
 class PolicyName(StrEnum):
     """Who drives the endoscope in a closed-loop trial."""
 

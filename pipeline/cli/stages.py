@@ -315,6 +315,31 @@ def robot_trial(
     typer.echo(f"robot-trial {policy} (hardware{', dry run' if dry_run else ''}): {log['end']} -> {out}")
 
 
+@app.command("zero-shot", rich_help_panel=PANEL)
+def zero_shot(
+    policy: PolicyName = typer.Option(PolicyName.STENOVLA, help="the policy, unchanged (the expert: trials only)"),
+    checkpoint: Path = typer.Option(None, help="StenoVLA-3D checkpoint directory (--policy stenovla)"),
+    root: Path = _path("the assembled dataset (its test split's recordings are re-simulated)", "--dataset"),
+    out: Path = _path("per shift: open-loop report and trial logs; the shifts' image grid (replaced)"),
+    table: Path = _path("the zero-shot table (Markdown)"),
+    metrics: Path = _path("DVC metrics JSON"),
+    params: Path = PARAMS,
+) -> None:
+    """Zero-shot domain shifts (texture, view, deformation, reflection): open loop on the test recordings
+    re-simulated under each, and closed-loop trials under each (the paper's Table III)."""
+    from pipeline.config import load_params
+    from pipeline.stages.robot_trial import PolicySpec
+    from pipeline.stages.zero_shot import zero_shot as run_zero_shot
+
+    if policy is PolicyName.STENOVLA and (checkpoint is None or not checkpoint.is_dir()):
+        fail(f"--policy stenovla needs --checkpoint DIR of a trained StenoVLA-3D model (got {checkpoint})")
+    result = run_zero_shot(PolicySpec(policy, checkpoint), root, out, table, metrics, load_params(params))
+    for shift, m in result["shifts"].items():
+        cells = ", ".join(f"{k} {'--' if v is None else f'{v:.1f}'}" for k, v in m["row"].items())
+        typer.echo(f"zero-shot {policy} {shift}: {cells}")
+    typer.echo(f"-> {out}, {table}, {metrics}")
+
+
 @app.command("build-backbone", rich_help_panel=PANEL)
 def build_backbone(
     data: Path = _path("dataset whose training texts the tokenizer learns"),

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
-from pipeline.config import Params
+from pipeline.config import Params, TextureShift
 from pipeline.phantom.anatomy import START_MM, Anatomy, build_anatomy
 from pipeline.phantom.camera import CameraModel, TipState
+from pipeline.phantom.shifts import shifted_albedo
 from pipeline.phantom.simulator import PhantomSimulator
 from pipeline.phantom.teleop import EpisodeFailed, EpisodePlan, LoggedEvent, ScriptedTeleoperator
 from pipeline.rules.motor_command import motor_command
@@ -64,7 +66,11 @@ def simulate_episode(spec: RecordingSpec, params: Params) -> SimulatedEpisode:
 def build_phantom(spec: RecordingSpec, params: Params) -> Anatomy:
     """The phantom ``spec`` asks for; the same seed gives the same phantom."""
     rng = np.random.default_rng([spec.seed, _PHANTOM_STREAM])
-    return build_anatomy(spec.organ, spec.opening_shape, spec.n_polyps, spec.n_ulcers, params.phantom, rng)
+    anatomy = build_anatomy(spec.organ, spec.opening_shape, spec.n_polyps, spec.n_ulcers, params.phantom, rng)
+    shift = params.phantom.shift
+    if isinstance(shift, TextureShift):
+        anatomy = dataclasses.replace(anatomy, albedo=shifted_albedo(anatomy.albedo, shift, spec.seed))
+    return anatomy
 
 
 def entrance_pose(spec: RecordingSpec, params: Params) -> TipState:

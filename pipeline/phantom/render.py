@@ -15,10 +15,11 @@ import cv2
 import numpy as np
 from numba import njit
 
-from pipeline.config import PhantomParams
+from pipeline.config import DeformationShift, PhantomParams, ReflectionShift
 from pipeline.phantom.anatomy import DS_MM, N_THETA, TEX_DS_MM, TEX_N_THETA, Anatomy, _bilinear
 from pipeline.phantom.camera import CameraModel, Pose
 from pipeline.phantom.raster import rasterise_tube
+from pipeline.phantom.shifts import specular, wall_motion, wet_film
 from schemas.vocab import InstanceClass
 
 MAX_VIEW_MM = 160.0  # rays still inside the lumen beyond this are the dark far lumen
@@ -29,6 +30,8 @@ STENOSIS_VIEW_MM = 110.0  # the opening counts as visible when at most this far 
 OPENING_MARGIN_MM = 1.5  # a ray must pass this far into the opening plane to belong to it
 
 HAZE_COLOUR = np.array([0.85, 0.8, 0.75], np.float32)
+FILM_SEED = 20_261_217  # the reflection shift's wet film (the same on every phantom)
+GLINT_SHININESS = 6.0  # the film's glints fade away from normal incidence this fast
 
 BACKGROUND, LUMEN, STENOSIS = 0, 1, 2
 FIRST_POLYP, FIRST_ULCER = 3, 5
@@ -107,42 +110,75 @@ def tube_normals(anatomy: Anatomy, surface: np.ndarray, s_mm: np.ndarray, theta:
 
 class Scene:
     """One phantom seen through one camera: the tube mesh (every radius-table sample a
-    vertex, with its normal) and the per-pixel constants of shading."""
+    vertex, with its normal) and the per-pixel constants of shading. Under a deformation
+    shift the wall moves: each frame's mesh is the moved wall's (``moved_mesh``)."""
 
     def __init__(self, anatomy: Anatomy, camera: CameraModel, params: PhantomParams):
         self.anatomy, self.camera, self.params = anatomy, camera, params
-        theta = np.linspace(-np.pi, np.pi, N_THETA, endpoint=False)
-        ring = np.cos(theta)[None, :, None] * anatomy.normal[:, None, :]
-        ring = ring + np.sin(theta)[None, :, None] * anatomy.binormal[:, None, :]
-        self.vertices = anatomy.centre[:, None, :] + anatomy.radius[..., None] * ring  # (n, N_THETA, 3) world mm
+        self.theta = np.linspace(-np.pi, np.pi, N_THETA, endpoint=False)
+        ring = np.cos(self.theta)[None, :, None] * anatomy.normal[:, None, :]
+        self.ring = ring + np.sin(self.theta)[None, :, None] * anatomy.binormal[:, None, :]
+        self.vertices = anatomy.centre[:, None, :] + anatomy.radius[..., None] * self.ring  # (n, N_THETA, 3) world mm
         self.surface = np.stack([anatomy.radius, anatomy.radius_ds, anatomy.radius_dtheta], -1)
-        s_grid = np.broadcast_to((np.arange(anatomy.n_rows) * DS_MM)[:, None], anatomy.radius.shape)
-        self.normals = tube_normals(anatomy, self.surface, s_grid, np.broadcast_to(theta, anatomy.radius.shape))
+        self.s_grid = np.broadcast_to((np.arange(anatomy.n_rows) * DS_MM)[:, None], anatomy.radius.shape)
+        self.theta_grid = np.broadcast_to(self.theta, anatomy.radius.shape)
+        self.normals = tube_normals(anatomy, self.surface, self.s_grid, self.theta_grid)
+        self.motion = params.shift if isinstance(params.shift, DeformationShift) else None
+        reflection = params.shift if isinstance(params.shift, ReflectionShift) else None
+        self.specular_strength, self.specular_shininess = specular(
+            params.specular_strength, params.specular_shininess, params.shift
+        )
+        self.film = wet_film(anatomy.albedo.shape[:2], FILM_SEED) if reflection and reflection.glare > 0 else None
         off_axis = camera.rays[:, 0] ** 2 + camera.rays[:, 1] ** 2
         vignette = 1 - params.vignetting * off_axis / off_axis.max()
         self.vignette = vignette.astype(np.float32).reshape(camera.height, camera.width)
         self.rays = np.ascontiguousarray(camera.rays.T.reshape(3, camera.height, camera.width), np.float32)
 
-    def hits(self, pose: Pose, s_cam: float) -> SurfaceHits:
-        """Rasterise the mesh from ``BEHIND_RADII`` behind the tip to ``MAX_VIEW_MM`` ahead."""
+    def wall_radius(self, rows: np.ndarray, frame: int) -> np.ndarray:
+        """The wall's radius (len(rows), N_THETA) at table ``rows`` in ``frame``."""
+        radius = self.anatomy.radius[rows]
+        if self.motion is None:
+            return radius
+        return radius * wall_motion(self.motion, rows[:, None] * DS_MM, self.theta[None, :], frame)[0]
+
+    def moved_mesh(self, rows: np.ndarray, frame: int) -> tuple[np.ndarray, np.ndarray]:
+        """Vertices and normals of the mesh with ``rows`` moved to where the wall is in ``frame``
+        (a deformation shift: radius times f(s, theta, t), its derivatives by the product rule)."""
+        if self.motion is None:
+            return self.vertices, self.normals
+        factor, d_s, d_theta = wall_motion(self.motion, rows[:, None] * DS_MM, self.theta[None, :], frame)
+        r, r_s, r_theta = (self.surface[rows, :, k] for k in range(3))
+        surface = self.surface.copy()
+        surface[rows] = np.stack([r * factor, r_s * factor + r * d_s, r_theta * factor + r * d_theta], -1)
+        vertices, normals = self.vertices.copy(), self.normals.copy()
+        vertices[rows] = self.anatomy.centre[rows, None, :] + surface[rows, :, :1] * self.ring[rows]
+        normals[rows] = tube_normals(self.anatomy, surface, self.s_grid[rows], self.theta_grid[rows])
+        return vertices, normals
+
+    def hits(self, pose: Pose, s_cam: float, frame: int = 0) -> SurfaceHits:
+        """Rasterise the mesh (as it is in ``frame``) from ``BEHIND_RADII`` behind the tip to ``MAX_VIEW_MM`` ahead."""
         ahead, _ = view_rows(self.anatomy, s_cam)
         first = int(ahead[0]) if ahead.size else self.anatomy.n_rows - 1
         behind = np.arange(max(0, int((s_cam - BEHIND_RADII * self.anatomy.normal_radius_mm) / DS_MM)), first)
         rows = np.concatenate([behind, ahead])
+        vertices, normals = self.moved_mesh(rows, frame)
         cam = self.camera
         z = np.full((cam.height, cam.width), np.inf)
         out = np.zeros((5, cam.height, cam.width), np.float32)
         rasterise_tube(
-            self.vertices, self.normals, rows, rows * DS_MM, pose.position, pose.rotation,
+            vertices, normals, rows, rows * DS_MM, pose.position, pose.rotation,
             cam.fx, cam.fy, cam.cx, cam.cy, z, out,
         )  # fmt: skip
         return SurfaceHits(z, out[0], out[1], out[2:])
 
 
-def _shade(scene: Scene, hits: SurfaceHits, albedo: np.ndarray, exposure: float) -> np.ndarray:
+def _shade(
+    scene: Scene, hits: SurfaceHits, albedo: np.ndarray, exposure: float, film: np.ndarray | None = None
+) -> np.ndarray:
     """Linear RGB (H, W, 3) float32: albedo times Lambert with a light at the camera
-    (inverse-square falloff), plus specular highlights, vignetted; black where the ray
-    sees the far lumen (there the depth is inf and the light does not reach)."""
+    (inverse-square falloff), plus specular highlights (and the wet ``film``'s glints, (H, W),
+    under a reflection shift), vignetted; black where the ray sees the far lumen (there the
+    depth is inf and the light does not reach)."""
     params, rays = scene.params, scene.rays
     nx, ny, nz = hits.normal
     with np.errstate(divide="ignore"):
@@ -150,8 +186,12 @@ def _shade(scene: Scene, hits: SurfaceHits, albedo: np.ndarray, exposure: float)
         lambert = np.clip(cos, 0, 1, out=cos)
         t = hits.z.astype(np.float32) / rays[2]
         irradiance = np.float32(exposure) / (t * t + np.float32(params.light_falloff_eps_mm**2)) * scene.vignette
-        highlight = np.exp(np.float32(params.specular_shininess) * np.log(lambert))
-    spec = np.float32(params.specular_strength) * highlight * irradiance
+        log_lambert = np.log(lambert)
+        highlight = np.exp(np.float32(scene.specular_shininess) * log_lambert)
+        if film is not None:
+            glare = np.float32(params.shift.glare) * film * np.exp(np.float32(GLINT_SHININESS) * log_lambert)
+            highlight = highlight + glare
+    spec = np.float32(scene.specular_strength) * highlight * irradiance
     gain = (np.float32(0.08) + np.float32(0.92) * lambert) * irradiance
     return cv2.add(cv2.multiply(albedo, cv2.merge((gain, gain, gain))), cv2.merge((spec, spec, spec)))
 
@@ -245,16 +285,23 @@ def instance_ids(anatomy: Anatomy, s_cam: float, hits: SurfaceHits) -> np.ndarra
 
 
 def render(
-    scene: Scene, pose: Pose, s_cam: float, noise_seed: int, haze: float = 0.0, hits: SurfaceHits | None = None
+    scene: Scene,
+    pose: Pose,
+    s_cam: float,
+    noise_seed: int,
+    haze: float = 0.0,
+    hits: SurfaceHits | None = None,
+    frame: int = 0,
 ) -> RenderResult:
     """RGB frame, z-depth and instance masks seen from ``pose``.
 
     ``haze`` in [0, 1] fogs and blurs the lens (the unusable first frames, and episodes of
     poor visibility); it changes the pixels only, never the ground truth. ``hits`` replaces
-    the rasterised surface (the reference ray marcher's, in tests and benchmarks).
+    the rasterised surface (the reference ray marcher's, in tests and benchmarks). ``frame``
+    is the frame's index in its episode: the time of a moving wall or wet film (zero-shot shifts).
     """
     anatomy, params = scene.anatomy, scene.params
-    hits = scene.hits(pose, s_cam) if hits is None else hits
+    hits = scene.hits(pose, s_cam, frame) if hits is None else hits
     wall = hits.wall
 
     # Auto-exposure, as an endoscope processor does: the nearer wall sets the gain (read on
@@ -266,7 +313,11 @@ def render(
     map_x = (hits.col * (TEX_N_THETA / N_THETA)).astype(np.float32)
     map_y = (hits.s / TEX_DS_MM).astype(np.float32)
     albedo = cv2.remap(anatomy.albedo, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
-    image = _shade(scene, hits, albedo, exposure)
+    film = None
+    if scene.film is not None:  # the wet film flows along the wall
+        flow = np.float32(params.shift.glare_speed_mm_per_frame * frame / TEX_DS_MM)
+        film = cv2.remap(scene.film, map_x, map_y - flow, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
+    image = _shade(scene, hits, albedo, exposure, film)
     if haze > 0:
         image = cv2.GaussianBlur(image, (0, 0), 0.5 + 6 * haze)
         image = (1 - 0.7 * haze) * image + np.float32(0.7 * haze) * HAZE_COLOUR

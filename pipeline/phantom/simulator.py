@@ -133,7 +133,8 @@ class PhantomSimulator:
     def observe(self, haze: float = 0.0) -> SimulatorView:
         """Render the current frame and measure the tip's clearances."""
         pose = tip_pose(self.state, self.anatomy, self.motors)
-        frame = render(self.scene, pose, self.state.s_mm, self._noise_seed * 100_003 + self.frame_index, haze)
+        seed = self._noise_seed * 100_003 + self.frame_index
+        frame = render(self.scene, pose, self.state.s_mm, seed, haze, frame=self.frame_index)
         wall = self._wall_clearance(pose)
         polyp = (
             float(np.min(np.linalg.norm(self._polyp_points - pose.position, axis=1)))
@@ -169,7 +170,7 @@ class PhantomSimulator:
             self.anatomy.row(self.state.s_mm), self.anatomy.row(self.state.s_mm + CONTACT_LOOKAHEAD_MM) + 1
         )
         theta = np.linspace(-np.pi, np.pi, N_THETA, endpoint=False)
-        r = self.anatomy.radius[rows]
+        r = self.scene.wall_radius(rows, self.frame_index)
         u, v = pose.lateral_mm
         ds = rows * DS_MM - self.state.s_mm
         dist = np.sqrt((r * np.cos(theta) - u) ** 2 + (r * np.sin(theta) - v) ** 2 + ds[:, None] ** 2)

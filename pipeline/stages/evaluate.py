@@ -28,12 +28,15 @@ class EvaluationError(EndoCausalError, ValueError):
     """Nothing to evaluate: the split has no recorded episode."""
 
 
-def evaluate(policy: Policy, root: Path, split: Split, history: int, lockstep: int = 1) -> list[OpenLoopEpisode]:
-    """Open-loop results of every episode of ``split`` in the assembled dataset at ``root``, each observation
-    showing at most ``history`` previous decision frames; a batching policy replays ``lockstep``
-    episodes side by side (the same results as one at a time, faster)."""
+def evaluate(
+    policy: Policy, root: Path, split: Split, history: int, lockstep: int = 1, max_decisions: int | None = None
+) -> list[OpenLoopEpisode]:
+    """Open-loop results of every episode of ``split`` in the assembled dataset at ``root`` (of each,
+    its first ``max_decisions`` decisions, if given), each observation showing at most ``history``
+    previous decision frames; a batching policy replays ``lockstep`` episodes side by side (the same
+    results as one at a time, faster)."""
     dataset = EndoCausalDataset(root, split, history=history)
-    episodes = list(episode_decisions(dataset))
+    episodes = [(episode, decisions[:max_decisions]) for episode, decisions in episode_decisions(dataset)]
     if not episodes:
         raise EvaluationError(f"{root}: the {split.value} split has no recorded episode to evaluate (evaluate.split)")
     size = lockstep if isinstance(policy, BatchPolicy) else 1

@@ -249,7 +249,17 @@ def trial_groups(trials: list[TrialSpec], policy: PolicySpec, params: Params) ->
     return [trials[i : i + size] for i in range(0, len(trials), max(1, size))]
 
 
-def _recipe(policy: PolicySpec) -> str | None:
+def run_sim_trials(
+    trials: list[TrialSpec], policy: PolicySpec, params: Params, out_dir: Path, desc: str = "robot-trial"
+) -> list[dict[str, Any]]:
+    """Run ``trials`` in their lockstep groups, in parallel as ``executor`` says, logs and videos
+    into ``out_dir``; their summaries in order."""
+    run = functools.partial(sim_trials, policy=policy, params=params, out_dir=out_dir)
+    groups = trial_groups(trials, policy, params)
+    return [t for group in map_episodes(run, groups, params.executor, desc=desc) for t in group]
+
+
+def recipe(policy: PolicySpec) -> str | None:
     """The training recipe of a checkpoint's policy (Table I names it), None for the rule-based ones."""
     if policy.checkpoint is None:
         return None
@@ -265,10 +275,8 @@ def robot_trial(
     loop_metrics = json.loads(open_loop.read_text()) if open_loop is not None else None
     with atomic_path(out_dir) as tmp:
         tmp.mkdir(parents=True)
-        run = functools.partial(sim_trials, policy=policy, params=params, out_dir=tmp)
-        groups = trial_groups(trial_specs(params), policy, params)
-        trials = [t for group in map_episodes(run, groups, params.executor, desc="robot-trial") for t in group]
-        metrics = trial_metrics(policy.name, trials, loop_metrics, _recipe(policy))
+        trials = run_sim_trials(trial_specs(params), policy, params, tmp)
+        metrics = trial_metrics(policy.name, trials, loop_metrics, recipe(policy))
         (tmp / "table.md").write_text(trial_table(metrics))
     metrics_path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(metrics_path) as tmp:

@@ -80,9 +80,11 @@ def _simulate_and_write(job: tuple[RecordingSpec, Params, Path, Path, Path]) -> 
     return spec.recording_id, len(episode.actions)
 
 
-def write_sample(params: Params, raw: Path, annotations: Path, truth: Path) -> list[tuple[str, int]]:
-    """Simulate every recording of the sample, in parallel; all outputs appear at once."""
-    specs = recording_specs(params)
+def write_sample(
+    params: Params, raw: Path, annotations: Path, truth: Path, specs: list[RecordingSpec] | None = None
+) -> list[tuple[str, int]]:
+    """Simulate every recording of the sample (or ``specs``), in parallel; all outputs appear at once."""
+    specs = recording_specs(params) if specs is None else specs
     with atomic_path(raw) as raw_tmp, atomic_path(annotations) as ann_tmp, atomic_path(truth) as gt_tmp:
         for path in (raw_tmp, ann_tmp, gt_tmp):
             path.mkdir(parents=True)

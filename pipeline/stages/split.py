@@ -20,7 +20,7 @@ from schemas.atomic import atomic_path
 from schemas.records import Decision, Record, RecordingMetadata
 from schemas.split import SplitAssignment, SplitDecision
 from schemas.tables import read_records, write_table, write_table_by_group
-from schemas.vocab import Split
+from schemas.vocab import Organ, Split
 
 R = TypeVar("R", bound=Record)
 
@@ -48,10 +48,19 @@ def split(recordings_table: Path, decisions_table: Path, out_dir: Path, split: S
     recordings = read_records(recordings_table, RecordingMetadata)
     organs = {m.recording_id: m.organ for m in recordings}
     splits = assign_splits(organs, split.seed, split.fractions)
+    return write_split(splits, organs, decisions_table, out_dir, source=str(recordings_table))
+
+
+def write_split(
+    splits: Mapping[str, Split], organs: Mapping[str, Organ], decisions_table: Path, out_dir: Path, source: str
+) -> SplitSummary:
+    """The split stage's outputs for a given assignment of recordings to splits (``split``'s, or
+    one split for all, as the zero-shot stage's re-simulated test recordings); ``source`` names
+    where the assigned recordings come from, for the error on decisions of others."""
     keys = pq.read_table(decisions_table, columns=["episode_id", "recording_id"])
     unknown = sorted(set(pc.unique(keys["recording_id"]).to_pylist()) - set(splits))
     if unknown:
-        raise SplitError(f"{decisions_table}: decisions of recordings not in {recordings_table}: {', '.join(unknown)}")
+        raise SplitError(f"{decisions_table}: decisions of recordings not in {source}: {', '.join(unknown)}")
     episodes = sorted(pc.unique(keys["episode_id"]).to_pylist())
     decisions: Counter[Split] = Counter()
 
