@@ -451,6 +451,9 @@ class EvaluateParams(Section):
     lockstep: int = Field(
         16, ge=1, description="recorded episodes replayed side by side, each round's decisions in one batch"
     )
+    max_decisions: int | None = Field(
+        None, ge=1, description="the first this many decisions of each episode (null: all)"
+    )
 
 
 class Params(Section):

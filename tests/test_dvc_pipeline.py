@@ -86,9 +86,10 @@ def project(tmp_path_factory) -> Path:
     trials cut at 20 decisions (the stages are checked here, not success: an expert trial
     needs about 75, and tests/test_robot_trial.py checks that it succeeds), 128 new tokens at
     most (the copy's longest target was 105: the budget guard checks it) and one timed
-    decision in the policy benchmark, and the zero-shot stage under one shift on 4 decisions
-    per episode. (The recordings cannot be cut shorter with
-    ``sample.max_frames``: an episode must reach the stenosis, 360 frames are too few.)"""
+    decision in the policy benchmark, the open-loop evaluation on each episode's first 16
+    decisions, and the zero-shot stage under one shift on 4 decisions per episode. (The
+    recordings cannot be cut shorter with ``sample.max_frames``: an episode must reach the
+    stenosis, 360 frames are too few.)"""
     project = copy_project(tmp_path_factory.mktemp("project"))
     train = yaml.safe_load((project / "params.yaml").read_text())["train"]
     train["latency"]["decisions"] = 1
@@ -96,7 +97,7 @@ def project(tmp_path_factory) -> Path:
     trials = {"trials_per_procedure": 1, "unseen_trials_per_procedure": 1}
     set_params(project, augment={"variants": 1}, runtime={"max_decisions": 20})
     set_params(project, robot_trial=trials, train=train)
-    set_params(project, zero_shot={"shifts": ["reflection"], "max_decisions": 4})
+    set_params(project, evaluate={"max_decisions": 16}, zero_shot={"shifts": ["reflection"], "max_decisions": 4})
     run(["git", "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qam", "CI sizes"], project)
     return project
 

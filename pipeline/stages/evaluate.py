@@ -87,6 +87,6 @@ def evaluate_checkpoint(
     from training.policy import StenoVLAPolicy
 
     policy = StenoVLAPolicy.from_checkpoint(checkpoint, train)
-    results = evaluate(policy, root, evaluation.split, policy.history, evaluation.lockstep)
+    results = evaluate(policy, root, evaluation.split, policy.history, evaluation.lockstep, evaluation.max_decisions)
     scores = write_evaluation(results, out, metrics, reasoning_trained=policy.model.spec.ablation.reasoning)
     return policy.name, scores

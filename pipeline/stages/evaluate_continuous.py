@@ -20,5 +20,5 @@ def evaluate_continuous_checkpoint(
             f"--checkpoint {checkpoint}: no continuous-baseline checkpoint (dvc repro train_continuous)"
         )
     policy = ContinuousPolicy.from_checkpoint(checkpoint)
-    results = evaluate(policy, root, evaluation.split, policy.history)
+    results = evaluate(policy, root, evaluation.split, policy.history, max_decisions=evaluation.max_decisions)
     return policy.name, write_evaluation(results, out, metrics, reasoning_trained=False)
