@@ -28,12 +28,15 @@ class EvaluationError(EndoCausalError, ValueError):
     """Nothing to evaluate: the split has no recorded episode."""
 
 
-def evaluate(policy: Policy, root: Path, split: Split, history: int, lockstep: int = 1) -> list[OpenLoopEpisode]:
-    """Open-loop results of every episode of ``split`` in the assembled dataset at ``root``, each observation
-    showing at most ``history`` previous decision frames; a batching policy replays ``lockstep``
-    episodes side by side (the same results as one at a time, faster)."""
+def evaluate(
+    policy: Policy, root: Path, split: Split, history: int, lockstep: int = 1, max_decisions: int | None = None
+) -> list[OpenLoopEpisode]:
+    """Open-loop results of every episode of ``split`` in the assembled dataset at ``root`` (of each,
+    its first ``max_decisions`` decisions, if given), each observation showing at most ``history``
+    previous decision frames; a batching policy replays ``lockstep`` episodes side by side (the same
+    results as one at a time, faster)."""
     dataset = EndoCausalDataset(root, split, history=history)
-    episodes = list(episode_decisions(dataset))
+    episodes = [(episode, decisions[:max_decisions]) for episode, decisions in episode_decisions(dataset)]
     if not episodes:
         raise EvaluationError(f"{root}: the {split.value} split has no recorded episode to evaluate (evaluate.split)")
     size = lockstep if isinstance(policy, BatchPolicy) else 1
@@ -84,6 +87,6 @@ def evaluate_checkpoint(
     from training.policy import StenoVLAPolicy
 
     policy = StenoVLAPolicy.from_checkpoint(checkpoint, train)
-    results = evaluate(policy, root, evaluation.split, policy.history, evaluation.lockstep)
+    results = evaluate(policy, root, evaluation.split, policy.history, evaluation.lockstep, evaluation.max_decisions)
     scores = write_evaluation(results, out, metrics, reasoning_trained=policy.model.spec.ablation.reasoning)
     return policy.name, scores
