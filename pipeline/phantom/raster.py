@@ -23,6 +23,7 @@ NEAR_MM = 0.05  # the near clipping plane, camera z
 SPAN_MARGIN_PX = 1e-6  # a row span is widened by this much against rounding; each pixel is still tested exactly
 X, Y, IZ = 0, 1, 2  # a triangle's vertex table: pixel x, pixel y, 1/z, then s/z, col/z, n/z (3)
 ATTRS = 8
+PT, NRM, VERTEX = 8, 11, 14  # the projected-row table: then the camera-frame point, normal
 
 
 @njit(cache=True, inline="always")
@@ -132,6 +133,85 @@ def _fill_clipped(p, fx, fy, cx, cy, zbuf, out):
         _fill_table(v, zbuf, out)
 
 
+SMALL_QUAD_PX = 12  # a quad whose pixel bounding box holds at most this many centres is filled pixel by pixel
+
+
+@njit(cache=True, inline="always")
+def _shade_pixel(py, px, w0, w1, w2, area, a, b, c, zbuf, out):
+    """Depth-test one pixel inside triangle (a, b, c) (vertex tuples: x, y, 1/z, s/z, col/z,
+    n/z) with edge weights w and keep its interpolated attributes if it is the nearest."""
+    scale = 1.0 / (w0 * a[2] + w1 * b[2] + w2 * c[2])
+    z = area * scale
+    if z < zbuf[py, px]:
+        zbuf[py, px] = z
+        out[0, py, px] = (w0 * a[3] + w1 * b[3] + w2 * c[3]) * scale
+        out[1, py, px] = (w0 * a[4] + w1 * b[4] + w2 * c[4]) * scale
+        out[2, py, px] = (w0 * a[5] + w1 * b[5] + w2 * c[5]) * scale
+        out[3, py, px] = (w0 * a[6] + w1 * b[6] + w2 * c[6]) * scale
+        out[4, py, px] = (w0 * a[7] + w1 * b[7] + w2 * c[7]) * scale
+
+
+@njit(cache=True, inline="always")
+def _fill_small_quad(a, b, c, d, x_lo, x_hi, y_lo, y_hi, zbuf, out):
+    """Fill the triangles (a, b, c) and (a, c, d) of a quad a few pixels across by testing
+    every pixel centre of its bounding box against both: one setup for the pair instead of
+    a span walk each. Same edge functions, same tests, same arithmetic as ``_fill`` (and the
+    first triangle before the second at every pixel), so the same bytes come out."""
+    a0, b0, k0 = _edge(b[0], b[1], c[0], c[1])  # triangle 1: weights of a, b, c
+    a1, b1, k1 = _edge(c[0], c[1], a[0], a[1])
+    a2, b2, k2 = _edge(a[0], a[1], b[0], b[1])
+    area1 = a2 * c[0] + b2 * c[1] + k2
+    e0, f0, g0 = _edge(c[0], c[1], d[0], d[1])  # triangle 2: weights of a, c, d
+    e1, f1, g1 = _edge(d[0], d[1], a[0], a[1])
+    e2, f2, g2 = _edge(a[0], a[1], c[0], c[1])
+    area2 = e2 * d[0] + f2 * d[1] + g2
+    if area1 <= 0.0 and area2 <= 0.0:
+        return
+    # each triangle's own pixel box (a centre on the quad's box but off a triangle's is not its)
+    t1x0, t1x1 = np.ceil(min(a[0], b[0], c[0])), np.floor(max(a[0], b[0], c[0]))
+    t1y0, t1y1 = np.ceil(min(a[1], b[1], c[1])), np.floor(max(a[1], b[1], c[1]))
+    t2x0, t2x1 = np.ceil(min(a[0], c[0], d[0])), np.floor(max(a[0], c[0], d[0]))
+    t2y0, t2y1 = np.ceil(min(a[1], c[1], d[1])), np.floor(max(a[1], c[1], d[1]))
+    for py in range(y_lo, y_hi + 1):
+        fy = float(py)
+        r0, r1, r2 = b0 * fy + k0, b1 * fy + k1, b2 * fy + k2
+        q0, q1, q2 = f0 * fy + g0, f1 * fy + g1, f2 * fy + g2
+        for px in range(x_lo, x_hi + 1):
+            fx = float(px)
+            if area1 > 0.0:
+                w0, w1, w2 = a0 * fx + r0, a1 * fx + r1, a2 * fx + r2
+                if w0 >= 0.0 and w1 >= 0.0 and w2 >= 0.0 and t1x0 <= fx <= t1x1 and t1y0 <= fy <= t1y1:
+                    _shade_pixel(py, px, w0, w1, w2, area1, a, b, c, zbuf, out)
+            if area2 > 0.0:
+                w0, w1, w2 = e0 * fx + q0, e1 * fx + q1, e2 * fx + q2
+                if w0 >= 0.0 and w1 >= 0.0 and w2 >= 0.0 and t2x0 <= fx <= t2x1 and t2y0 <= fy <= t2y1:
+                    _shade_pixel(py, px, w0, w1, w2, area2, a, c, d, zbuf, out)
+
+
+@njit(cache=True, inline="always")
+def _project_row(vertices, vertex_normals, row, s, origin, rotation, fx, fy, cx, cy, ring):
+    """One table row's vertices in the camera frame, projected: ``ring`` (n_cols, VERTEX)
+    gets x, y, 1/z (0 behind the near plane), s/z, col/z, n/z (3), then the camera-frame
+    point and normal (for clipping)."""
+    for j in range(vertices.shape[1]):
+        d0 = vertices[row, j, 0] - origin[0]
+        d1 = vertices[row, j, 1] - origin[1]
+        d2 = vertices[row, j, 2] - origin[2]
+        n0, n1, n2 = vertex_normals[row, j, 0], vertex_normals[row, j, 1], vertex_normals[row, j, 2]
+        for a in range(3):
+            ring[j, PT + a] = d0 * rotation[0, a] + d1 * rotation[1, a] + d2 * rotation[2, a]
+            ring[j, NRM + a] = n0 * rotation[0, a] + n1 * rotation[1, a] + n2 * rotation[2, a]
+        z = ring[j, PT + 2]
+        iz = 1.0 / z if z >= NEAR_MM else 0.0
+        ring[j, X] = fx * ring[j, PT] * iz + cx
+        ring[j, Y] = fy * ring[j, PT + 1] * iz + cy
+        ring[j, IZ] = iz
+        ring[j, 3] = s * iz
+        ring[j, 4] = j * iz
+        for a in range(3):
+            ring[j, 5 + a] = ring[j, NRM + a] * iz
+
+
 @njit(cache=True)
 def rasterise_tube(vertices, vertex_normals, rows, row_s, origin, rotation, fx, fy, cx, cy, zbuf, out):
     """Rasterise the tube grid ``vertices[rows]`` (world mm; columns periodic) seen from a
@@ -139,81 +219,63 @@ def rasterise_tube(vertices, vertex_normals, rows, row_s, origin, rotation, fx, 
     with each row's arc length ``row_s`` and the vertex normals (world), into ``zbuf``
     (H, W: z-depth, inf where nothing is hit) and ``out`` (5, H, W: arc length, column
     0..C unwrapped across the seam, normal in the camera frame). Triangles per quad (i, j):
-    (i, j) (i, j+1) (i+1, j+1) and (i, j) (i+1, j+1) (i+1, j)."""
+    (i, j) (i, j+1) (i+1, j+1) and (i, j) (i+1, j+1) (i+1, j). Rows are projected as the
+    strip reaches them, two at a time (a working set that stays in cache)."""
     n_rows, n_cols = rows.shape[0], vertices.shape[1]
     height, width = zbuf.shape
-    points = np.empty((n_rows, n_cols, 3))
-    normals = np.empty((n_rows, n_cols, 3))
-    px = np.empty((n_rows, n_cols))
-    py = np.empty((n_rows, n_cols))
-    iz = np.empty((n_rows, n_cols))
-    front = np.empty((n_rows, n_cols), np.bool_)
-    for i in range(n_rows):
-        row = rows[i]
-        for j in range(n_cols):
-            d0 = vertices[row, j, 0] - origin[0]
-            d1 = vertices[row, j, 1] - origin[1]
-            d2 = vertices[row, j, 2] - origin[2]
-            n0, n1, n2 = vertex_normals[row, j, 0], vertex_normals[row, j, 1], vertex_normals[row, j, 2]
-            for a in range(3):
-                points[i, j, a] = d0 * rotation[0, a] + d1 * rotation[1, a] + d2 * rotation[2, a]
-                normals[i, j, a] = n0 * rotation[0, a] + n1 * rotation[1, a] + n2 * rotation[2, a]
-            z = points[i, j, 2]
-            front[i, j] = z >= NEAR_MM
-            iz[i, j] = 1.0 / z if front[i, j] else 0.0
-            px[i, j] = fx * points[i, j, 0] * iz[i, j] + cx
-            py[i, j] = fy * points[i, j, 1] * iz[i, j] + cy
-    pre = np.empty((n_rows, n_cols, 5))  # s/z, col/z, n/z per vertex
-    for i in range(n_rows):
-        for j in range(n_cols):
-            pre[i, j, 0] = row_s[i] * iz[i, j]
-            pre[i, j, 1] = j * iz[i, j]
-            for a in range(3):
-                pre[i, j, 2 + a] = normals[i, j, a] * iz[i, j]
+    ring = np.empty((2, n_cols, VERTEX))
+    if n_rows:
+        _project_row(vertices, vertex_normals, rows[0], row_s[0], origin, rotation, fx, fy, cx, cy, ring[0])
     clip = np.empty((3, ATTRS))
-    corners = np.empty((2, 3, 2), np.int64)
     for i in range(n_rows - 1):
+        near, far = ring[i % 2], ring[(i + 1) % 2]
+        _project_row(vertices, vertex_normals, rows[i + 1], row_s[i + 1], origin, rotation, fx, fy, cx, cy, far)
         for j in range(n_cols):
             k = j + 1 if j + 1 < n_cols else 0
-            fa, fb, fc, fd = front[i, j], front[i, k], front[i + 1, k], front[i + 1, j]
+            ta, tb, tc, td = near[j], near[k], far[k], far[j]
+            fa, fb, fc, fd = ta[IZ] > 0.0, tb[IZ] > 0.0, tc[IZ] > 0.0, td[IZ] > 0.0
             if not (fa or fb or fc or fd):
                 continue
+            seam = n_cols if k == 0 else 0.0  # the column value of j + 1 across the seam
             if fa and fb and fc and fd:
-                xa, xb, xc, xd = px[i, j], px[i, k], px[i + 1, k], px[i + 1, j]
-                ya, yb, yc, yd = py[i, j], py[i, k], py[i + 1, k], py[i + 1, j]
-                if np.ceil(min(xa, xb, xc, xd)) > min(np.floor(max(xa, xb, xc, xd)), width - 1.0):
+                xa, xb, xc, xd = ta[X], tb[X], tc[X], td[X]
+                ya, yb, yc, yd = ta[Y], tb[Y], tc[Y], td[Y]
+                x_lo, x_hi = np.ceil(min(xa, xb, xc, xd)), min(np.floor(max(xa, xb, xc, xd)), width - 1.0)
+                if x_lo > x_hi:
                     continue  # covers no pixel column (off screen, or thinner than a pixel)
-                if np.ceil(min(ya, yb, yc, yd)) > min(np.floor(max(ya, yb, yc, yd)), height - 1.0):
+                y_lo, y_hi = np.ceil(min(ya, yb, yc, yd)), min(np.floor(max(ya, yb, yc, yd)), height - 1.0)
+                if y_lo > y_hi:
                     continue
-                ia, ib, ic, id_ = iz[i, j], iz[i, k], iz[i + 1, k], iz[i + 1, j]
-                seam = n_cols if k == 0 else 0  # the column value of j + 1 across the seam
-                pa, pb, pc, pd = pre[i, j], pre[i, k], pre[i + 1, k], pre[i + 1, j]
-                cb, cc = pb[1] + seam * ib, pc[1] + seam * ic
+                a = (xa, ya, ta[2], ta[3], ta[4], ta[5], ta[6], ta[7])
+                b = (xb, yb, tb[2], tb[3], tb[4] + seam * tb[2], tb[5], tb[6], tb[7])
+                c = (xc, yc, tc[2], tc[3], tc[4] + seam * tc[2], tc[5], tc[6], tc[7])
+                d = (xd, yd, td[2], td[3], td[4], td[5], td[6], td[7])
+                x_lo, y_lo = max(x_lo, 0.0), max(y_lo, 0.0)
+                if (x_hi - x_lo + 1.0) * (y_hi - y_lo + 1.0) <= SMALL_QUAD_PX:
+                    _fill_small_quad(a, b, c, d, int(x_lo), int(x_hi), int(y_lo), int(y_hi), zbuf, out)
+                    continue
                 _fill(
-                    xa, ya, ia, pa[0], pa[1], pa[2], pa[3], pa[4],
-                    xb, yb, ib, pb[0], cb, pb[2], pb[3], pb[4],
-                    xc, yc, ic, pc[0], cc, pc[2], pc[3], pc[4],
+                    a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7],
+                    b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7],
+                    c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7],
                     zbuf, out,
                 )  # fmt: skip
                 _fill(
-                    xa, ya, ia, pa[0], pa[1], pa[2], pa[3], pa[4],
-                    xc, yc, ic, pc[0], cc, pc[2], pc[3], pc[4],
-                    xd, yd, id_, pd[0], pd[1], pd[2], pd[3], pd[4],
+                    a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7],
+                    c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7],
+                    d[0], d[1], d[2], d[3], d[4], d[5], d[6], d[7],
                     zbuf, out,
                 )  # fmt: skip
                 continue
-            corners[0, 0, 0], corners[0, 0, 1] = i, j
-            corners[0, 1, 0], corners[0, 1, 1] = i, k
-            corners[0, 2, 0], corners[0, 2, 1] = i + 1, k
-            corners[1, 0, 0], corners[1, 0, 1] = i, j
-            corners[1, 1, 0], corners[1, 1, 1] = i + 1, k
-            corners[1, 2, 0], corners[1, 2, 1] = i + 1, j
             for tri in range(2):  # near the camera: clip in the camera frame, then project
                 for m in range(3):
-                    r, q = corners[tri, m, 0], corners[tri, m, 1]
-                    clip[m, 0], clip[m, 1], clip[m, 2] = points[r, q, 0], points[r, q, 1], points[r, q, 2]
-                    clip[m, 3] = row_s[r]
-                    clip[m, 4] = float(j) if q == j else j + 1.0
+                    # corners (row 0 = i, 1 = i + 1; column 0 = j, 1 = k): (0,0) (0,1) (1,1), (0,0) (1,1) (1,0)
+                    r = 0 if m == 0 or (m == 1 and tri == 0) else 1
+                    q = 0 if m == 0 or (m == 2 and tri == 1) else 1
+                    t = (near if r == 0 else far)[j if q == 0 else k]
                     for a in range(3):
-                        clip[m, 5 + a] = normals[r, q, a]
+                        clip[m, a] = t[PT + a]
+                        clip[m, 5 + a] = t[NRM + a]
+                    clip[m, 3] = row_s[i + r]
+                    clip[m, 4] = j + float(q)
                 _fill_clipped(clip, fx, fy, cx, cy, zbuf, out)
