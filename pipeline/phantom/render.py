@@ -122,6 +122,7 @@ class Scene:
         vignette = 1 - params.vignetting * off_axis / off_axis.max()
         self.vignette = vignette.astype(np.float32).reshape(camera.height, camera.width)
         self.rays = np.ascontiguousarray(camera.rays.T.reshape(3, camera.height, camera.width), np.float32)
+        self.highlight_table = _power_table(params.specular_shininess)
 
     def hits(self, pose: Pose, s_cam: float) -> SurfaceHits:
         """Rasterise the mesh from ``BEHIND_RADII`` behind the tip to ``MAX_VIEW_MM`` ahead."""
@@ -139,32 +140,121 @@ class Scene:
         return SurfaceHits(z, out[0], out[1], out[2:])
 
 
-def _shade(scene: Scene, hits: SurfaceHits, albedo: np.ndarray, exposure: float) -> np.ndarray:
-    """Linear RGB (H, W, 3) float32: albedo times Lambert with a light at the camera
-    (inverse-square falloff), plus specular highlights, vignetted; black where the ray
-    sees the far lumen (there the depth is inf and the light does not reach)."""
-    params, rays = scene.params, scene.rays
-    nx, ny, nz = hits.normal
-    with np.errstate(divide="ignore"):
-        cos = -(nx * rays[0] + ny * rays[1] + nz * rays[2]) / np.sqrt(nx * nx + ny * ny + nz * nz + np.float32(1e-12))
-        lambert = np.clip(cos, 0, 1, out=cos)
-        t = hits.z.astype(np.float32) / rays[2]
-        irradiance = np.float32(exposure) / (t * t + np.float32(params.light_falloff_eps_mm**2)) * scene.vignette
-        highlight = np.exp(np.float32(params.specular_shininess) * np.log(lambert))
-    spec = np.float32(params.specular_strength) * highlight * irradiance
-    gain = (np.float32(0.08) + np.float32(0.92) * lambert) * irradiance
-    return cv2.add(cv2.multiply(albedo, cv2.merge((gain, gain, gain))), cv2.merge((spec, spec, spec)))
+LUT_STEPS = 4096  # steps of the specular power's table (linearly interpolated)
+# x ** (1 / 2.2) = w ** (8 / 2.2) with w = x ** (1 / 8) (three square roots): smooth on [0, 1],
+# so a degree-6 polynomial (Chebyshev fit, written out so every machine has the same bits)
+# is within 0.005 of an 8-bit level of the power everywhere, dark tones included.
+GAMMA_POLY = (
+    -1.9212323723677427e-05, 0.0012720364081265922, -0.023055931161759816, 0.26349774153772576,
+    0.9510646856083087, -0.24347288896094954, 0.05072354944292497,
+)  # fmt: skip
 
 
-def _to_display(image: np.ndarray, noise: np.ndarray, sigma: float) -> np.ndarray:
-    """Gamma-encode (2.2) a linear image clipped to [0, 1], add sensor noise and quantise to 8 bits."""
-    linear = np.clip(image, 0, 1, out=image)
-    with np.errstate(divide="ignore"):
-        encoded = np.exp(np.log(linear) * np.float32(1 / 2.2))
-    encoded += np.float32(sigma) * noise.reshape(image.shape)
-    encoded *= np.float32(255)
-    encoded += np.float32(0.5)
-    return np.clip(encoded, 0, 255, out=encoded).astype(np.uint8)
+def _power_table(exponent: float) -> np.ndarray:
+    """x ** exponent on [0, 1] in LUT_STEPS steps (float32), for _lookup."""
+    return ((np.arange(LUT_STEPS + 2) / LUT_STEPS).clip(0, 1) ** exponent).astype(np.float32)
+
+
+@njit(cache=True, inline="always")
+def _lookup(table, x):
+    """A table of _power_table at x in [0, 1], linearly interpolated."""
+    f = x * np.float32(LUT_STEPS)
+    k = int(f)
+    f -= np.float32(k)
+    return table[k] + (table[k + 1] - table[k]) * f
+
+
+@njit(cache=True, inline="always")
+def _wrap_index(i, n):
+    """i mod n, cheaply for the indices a texture lookup meets (at most one period out)."""
+    if i >= n:
+        i -= n
+        return i if i < n else i % n
+    if i < 0:
+        i += n
+        return i if i >= 0 else i % n
+    return i
+
+
+@njit(cache=True, inline="always")
+def _texel(albedo, mx, my):
+    """Bilinear texture lookup (RGB), wrapping in both directions (OpenCV's BORDER_WRAP)."""
+    n_rows, n_cols = albedo.shape[0], albedo.shape[1]
+    x0, y0 = np.floor(mx), np.floor(my)
+    fx, fy = mx - x0, my - y0
+    i0, j0 = _wrap_index(int(y0), n_rows), _wrap_index(int(x0), n_cols)
+    i1, j1 = _wrap_index(i0 + 1, n_rows), _wrap_index(j0 + 1, n_cols)
+    return _lerp2(albedo, i0, j0, i1, j1, fx, fy, 0), _lerp2(albedo, i0, j0, i1, j1, fx, fy, 1), _lerp2(
+        albedo, i0, j0, i1, j1, fx, fy, 2
+    )
+
+
+@njit(cache=True, inline="always")
+def _lerp2(albedo, i0, j0, i1, j1, fx, fy, c):
+    top = albedo[i0, j0, c] + (albedo[i0, j1, c] - albedo[i0, j0, c]) * fx
+    bottom = albedo[i1, j0, c] + (albedo[i1, j1, c] - albedo[i1, j0, c]) * fx
+    return top + (bottom - top) * fy
+
+
+@njit(cache=True)
+def _frame_stats(z, s, rz, samples):
+    """One pass over the rasterised surface before shading: the auto-exposure's ray lengths
+    (wall pixels of every second row and column, into ``samples``), whether every pixel
+    sees the wall, and the deepest arc length seen. Returns (n_samples, all_wall, s_max)."""
+    height, width = z.shape
+    n, all_wall, s_max = 0, True, -np.inf
+    for y in range(height):
+        for x in range(width):
+            if np.isfinite(z[y, x]):
+                s_max = max(s_max, s[y, x])
+                if y % 2 == 0 and x % 2 == 0:
+                    samples[n] = z[y, x] / rz[y, x]
+                    n += 1
+            else:
+                all_wall = False
+    return n, all_wall, s_max
+
+
+@njit(cache=True)
+def _shade_frame(z, s, col, normal, rays, vignette, albedo, exposure, eps2, spec_strength, highlight_table, linear, depth):
+    """Linear RGB (H, W, 3) into ``linear``, in one pass: albedo (bilinear in the texture)
+    times Lambert with a light at the camera (inverse-square falloff), plus specular
+    highlights, vignetted; black where the ray sees the far lumen (there the depth is inf
+    and the light does not reach). ``depth`` gets the z-depth, 0 for the far lumen."""
+    height, width = z.shape
+    tex_x, tex_y = np.float32(TEX_N_THETA / N_THETA), np.float32(1.0 / TEX_DS_MM)
+    for y in range(height):
+        for x in range(width):
+            zz = z[y, x]
+            if not np.isfinite(zz):
+                depth[y, x] = 0.0
+                linear[y, x, 0] = linear[y, x, 1] = linear[y, x, 2] = 0.0
+                continue
+            depth[y, x] = zz
+            nx, ny, nz = normal[0, y, x], normal[1, y, x], normal[2, y, x]
+            cos = -(nx * rays[0, y, x] + ny * rays[1, y, x] + nz * rays[2, y, x])
+            cos /= np.sqrt(nx * nx + ny * ny + nz * nz + np.float32(1e-12))
+            lambert = min(max(cos, np.float32(0.0)), np.float32(1.0))
+            t = np.float32(zz) / rays[2, y, x]
+            irradiance = exposure / (t * t + eps2) * vignette[y, x]
+            spec = spec_strength * _lookup(highlight_table, lambert) * irradiance
+            gain = (np.float32(0.08) + np.float32(0.92) * lambert) * irradiance
+            r, g, b = _texel(albedo, col[y, x] * tex_x, s[y, x] * tex_y)
+            linear[y, x, 0], linear[y, x, 1], linear[y, x, 2] = r * gain + spec, g * gain + spec, b * gain + spec
+
+
+@njit(cache=True)
+def _encode_frame(linear, noise, sigma, rgb):
+    """Gamma-encode (2.2) a linear image (H, W, 3) clipped to [0, 1], add sensor noise and
+    quantise to 8 bits; branch-free, so it runs in SIMD lanes."""
+    c0, c1, c2, c3, c4, c5, c6 = [np.float32(c) for c in GAMMA_POLY]
+    flat_in, flat_out = linear.reshape(-1), rgb.reshape(-1)
+    for i in range(flat_in.shape[0]):
+        x = min(max(flat_in[i], np.float32(0.0)), np.float32(1.0))
+        w = np.sqrt(np.sqrt(np.sqrt(x)))
+        encoded = c0 + w * (c1 + w * (c2 + w * (c3 + w * (c4 + w * (c5 + w * c6)))))
+        v = (encoded + sigma * noise[i]) * np.float32(255.0) + np.float32(0.5)
+        flat_out[i] = np.uint8(min(max(v, np.float32(0.0)), np.float32(255.0)))
 
 
 _NOISE_POOLS: dict[int, np.ndarray] = {}
@@ -224,14 +314,20 @@ def _instances(z, s, col, lumen_from, opening_from, r0, polyps, ulcers, ids):
             ids[y, x] = v
 
 
-def instance_ids(anatomy: Anatomy, s_cam: float, hits: SurfaceHits) -> np.ndarray:
+def instance_ids(
+    anatomy: Anatomy, s_cam: float, hits: SurfaceHits, all_wall: bool | None = None, s_max: float | None = None
+) -> np.ndarray:
     """Instance ids (H, W) of one view (see instance_table).
 
     Lumen: hits at least LUMEN_DEPTH_RADII normal radii ahead, or, where the tube bends out
     of sight, LUMEN_DEEPEST_FRACTION of the way to the deepest hit; none when even that is
-    nearer than LUMEN_MIN_RADII. Opening: hits OPENING_MARGIN_MM past the opening plane."""
+    nearer than LUMEN_MIN_RADII. Opening: hits OPENING_MARGIN_MM past the opening plane.
+    ``all_wall`` and ``s_max`` (every pixel sees the wall; the deepest arc length seen) are
+    computed when not given."""
     r0 = anatomy.normal_radius_mm
-    deepest = float(hits.s.max()) - s_cam if hits.wall.all() else np.inf
+    if all_wall is None or s_max is None:
+        all_wall, s_max = bool(hits.wall.all()), float(hits.s.max())
+    deepest = s_max - s_cam if all_wall else np.inf
     lumen_from = s_cam + min(LUMEN_DEPTH_RADII * r0, LUMEN_DEEPEST_FRACTION * deepest)
     if deepest < LUMEN_MIN_RADII * r0:
         lumen_from = np.inf
@@ -255,21 +351,29 @@ def render(
     """
     anatomy, params = scene.anatomy, scene.params
     hits = scene.hits(pose, s_cam) if hits is None else hits
-    wall = hits.wall
+    z = np.ascontiguousarray(hits.z, np.float64)
+    s, col = np.ascontiguousarray(hits.s, np.float32), np.ascontiguousarray(hits.col, np.float32)
+    normal = np.ascontiguousarray(hits.normal, np.float32)
+    height, width = z.shape
 
     # Auto-exposure, as an endoscope processor does: the nearer wall sets the gain (read on
     # every second pixel of every second row).
-    sub = (slice(None, None, 2), slice(None, None, 2))
-    seen = wall[sub]
-    t_sub = hits.z[sub][seen] / scene.rays[2][sub][seen]
-    exposure = 0.9 * float(np.percentile(t_sub, 35)) ** 2 if t_sub.size else 1.0
-    map_x = (hits.col * (TEX_N_THETA / N_THETA)).astype(np.float32)
-    map_y = (hits.s / TEX_DS_MM).astype(np.float32)
-    albedo = cv2.remap(anatomy.albedo, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_WRAP)
-    image = _shade(scene, hits, albedo, exposure)
+    samples = np.empty(((height + 1) // 2) * ((width + 1) // 2))
+    n, all_wall, s_max = _frame_stats(z, s, scene.rays[2], samples)
+    exposure = 0.9 * float(np.percentile(samples[:n], 35)) ** 2 if n else 1.0
+    noise = sensor_noise(height * width * 3, noise_seed)
+    sigma = np.float32(params.noise_sigma)
+    linear = np.empty((height, width, 3), np.float32)
+    depth = np.empty((height, width), np.float32)
+    _shade_frame(
+        z, s, col, normal, scene.rays, scene.vignette, anatomy.albedo, np.float32(exposure),
+        np.float32(params.light_falloff_eps_mm**2), np.float32(params.specular_strength), scene.highlight_table,
+        linear, depth,
+    )  # fmt: skip
     if haze > 0:
-        image = cv2.GaussianBlur(image, (0, 0), 0.5 + 6 * haze)
-        image = (1 - 0.7 * haze) * image + np.float32(0.7 * haze) * HAZE_COLOUR
-    rgb = _to_display(image, sensor_noise(image.size, noise_seed), params.noise_sigma)
-    depth = np.where(wall, hits.z, 0.0).astype(np.float32)
-    return RenderResult(rgb, depth, instance_ids(anatomy, s_cam, hits))
+        linear = cv2.GaussianBlur(linear, (0, 0), 0.5 + 6 * haze)
+        linear = np.ascontiguousarray((1 - 0.7 * haze) * linear + np.float32(0.7 * haze) * HAZE_COLOUR, np.float32)
+    rgb = np.empty((height, width, 3), np.uint8)
+    _encode_frame(linear, noise, sigma, rgb)
+    hits = SurfaceHits(z, s, col, normal)
+    return RenderResult(rgb, depth, instance_ids(anatomy, s_cam, hits, all_wall, s_max))
