@@ -633,6 +633,7 @@ stages:
         - training/dataset.py
         - training/device.py
         - training/errors.py
+        - training/frame_cache.py
         - training/frames.py
         - training/fusion.py
         - training/memory.py
@@ -705,6 +706,7 @@ stages:
       - training/config.py
       - training/dataset.py
       - training/errors.py
+      - training/frame_cache.py
       - training/frames.py
       - training/prompting.py
       - training/recipe.py
@@ -760,6 +762,7 @@ stages:
       - training/dataset.py
       - training/device.py
       - training/errors.py
+      - training/frame_cache.py
       - training/frames.py
       - training/pointmap_encoder.py
     params:
@@ -840,6 +843,7 @@ stages:
         - training/dataset.py
         - training/device.py
         - training/errors.py
+        - training/frame_cache.py
         - training/frames.py
         - training/fusion.py
         - training/memory.py
@@ -928,6 +932,7 @@ stages:
       - training/dataset.py
       - training/device.py
       - training/errors.py
+      - training/frame_cache.py
       - training/frames.py
       - training/fusion.py
       - training/memory.py
@@ -991,6 +996,7 @@ stages:
       - training/continuous.py
       - training/dataset.py
       - training/errors.py
+      - training/frame_cache.py
       - training/frames.py
     params:
       - train.seed
@@ -1044,6 +1050,7 @@ stages:
       - training/dataset.py
       - training/device.py
       - training/errors.py
+      - training/frame_cache.py
       - training/frames.py
       - training/fusion.py
       - training/memory.py
@@ -1122,6 +1129,7 @@ stages:
       - training/dataset.py
       - training/device.py
       - training/errors.py
+      - training/frame_cache.py
       - training/frames.py
       - training/fusion.py
       - training/memory.py

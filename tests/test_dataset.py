@@ -140,6 +140,9 @@ def test_written_augmented_frames_are_read_and_equal_the_rendered_ones(built, tm
             assert np.array_equal(on_disk.frame(d, d.frame_index), rendered.frame(d, d.frame_index))
             checked += 1
     assert checked and any(d.is_transition and d.variant != "original" for d in on_disk.decisions)
+    cached = EndoCausalDataset(tmp_path / "endocausal", "train", history=4, frame_cache=tmp_path / "cache")
+    rows = [i for episode in cached.episode_chunks(9, transitions=True) for chunk in episode[:2] for i in chunk]
+    _assert_same_samples(cached.samples(rows), rendered.rendered_samples(rows))
     params = load_params(built / "params.yaml")
     assert not audit(tmp_path / "endocausal", data / "raw", params).violations
     tampered = np.load(tmp_path / "endocausal" / written[0].frames_path)
@@ -151,3 +154,52 @@ def test_written_augmented_frames_are_read_and_equal_the_rendered_ones(built, tm
         "frames_path",
         "other pixels",
     )
+
+
+def _assert_same_samples(fast: list[dict], reference: list[dict]) -> None:
+    assert len(fast) == len(reference)
+    for a, b in zip(fast, reference):
+        assert a.keys() == b.keys()
+        for name, value in b.items():
+            if isinstance(value, torch.Tensor):
+                assert a[name].dtype == value.dtype and torch.equal(a[name], value), name
+            else:
+                assert a[name] == value and type(a[name]) is type(value), name
+
+
+def test_frame_cache_samples_equal_the_reference_paths(built, tmp_path):
+    """The fast path (frames gathered from the FrameCache, kept clips) gives exactly the reference
+    path's samples (each frame rendered by AugmentTransform.image and resized per sample), original
+    and augmented, stride and transition, at the policy's size and at full size."""
+    root = built / "data/endocausal"
+    for size in ((32, 64), None):
+        fast = EndoCausalDataset(root, "train", history=3, image_size=size, frame_cache=tmp_path)
+        reference = EndoCausalDataset(root, "train", history=3, image_size=size)
+        chunks = [chunk for episode in fast.episode_chunks(7, transitions=True) for chunk in episode]
+        assert {fast.decisions[i].variant for c in chunks for i in c} > {"original"}
+        for chunk in [*chunks, *reversed(chunks)]:  # the second pass meets clips kept by the first
+            _assert_same_samples(fast.samples(chunk), reference.rendered_samples(chunk))
+        _assert_same_samples(fast.samples(chunks[3][1:3]), reference.samples(chunks[3][1:3]))
+    assert len(list(tmp_path.glob("frames-train-*.npy"))) == 2
+
+
+def test_frame_cache_is_built_once_and_read_by_the_loader_workers(built, tmp_path):
+    root = built / "data/endocausal"
+    first = EndoCausalDataset(root, "train", history=4, image_size=(32, 64), frame_cache=tmp_path)
+    assert first.cache is not None
+    path, written = first.cache.path, first.cache.path.stat().st_mtime_ns
+    again = EndoCausalDataset(root, "train", history=2, image_size=(32, 64), frame_cache=tmp_path)
+    assert again.cache is not None and again.cache.path == path and path.stat().st_mtime_ns == written
+    chunks = [chunk for episode in first.episode_chunks(5, transitions=False) for chunk in episode][:6]
+
+    class Chunks(torch.utils.data.Dataset):
+        def __len__(self):
+            return len(chunks)
+
+        def __getitem__(self, index):
+            return first.samples(chunks[index])
+
+    loaded = list(DataLoader(Chunks(), batch_size=None, num_workers=2, collate_fn=lambda batch: batch))
+    for rows, batch in zip(chunks, loaded, strict=True):
+        _assert_same_samples(batch, first.rendered_samples(rows))
+    assert [p.name for p in tmp_path.iterdir()] == [path.name], "no temporary file is left"

@@ -1,21 +1,27 @@
 """Training loader over the assembled dataset (data/endocausal): one sample per decision.
 
-Frames and point maps are opened lazily with ``mmap_mode="r"`` in each worker; augmented
-variants are rendered on the fly from the original frame with ``AugmentTransform``.
+Frames and point maps are opened lazily with ``mmap_mode="r"`` in each worker. Without a
+frame cache (the reference path) augmented variants are rendered on the fly from the
+original frame with ``AugmentTransform`` and resized per sample; with one
+(``frame_cache=``, ``training.frame_cache.FrameCache``) every frame the split shows is
+rendered and resized once into one memory-mapped file and a batch gathers its rows: the same
+pixels. Either way a packed point-map clip is packed once per call and, with the cache, kept
+for the next calls of the process (a few, least recently used first out).
 """
 
 from __future__ import annotations
 
+import functools
 import json
-import time
-from collections.abc import Callable, Sequence
+from collections import OrderedDict
+from collections.abc import Sequence
 from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import Dataset
 
 from pipeline.core.augment import AugmentTransform
 from pipeline.core.dataset_layout import DatasetLayout, pointmap_file
@@ -27,7 +33,8 @@ from schemas.pointmaps import PointMapIndex
 from schemas.records import Episode
 from schemas.split import SplitDecision
 from schemas.tables import read_records
-from schemas.vocab import ORIGINAL, Split
+from schemas.vocab import Split
+from training.frame_cache import FrameCache
 from training.frames import resize
 
 _CLASS_TARGETS = (
@@ -41,8 +48,16 @@ _CLASS_TARGETS = (
 _FLAGS = tuple(f"{kind}_{lesion}" for kind in ("lesion_present", "write") for lesion in ("polyp", "ulcer", "stenosis"))
 
 
+_CLIPS_KEPT = 16  # clips a process keeps between calls (at most 3.2 MB each: the zeros are one tensor)
+
+
+@functools.cache
+def _positions(kind: type[StrEnum]) -> dict[StrEnum, int]:
+    return {value: i for i, value in enumerate(kind)}
+
+
 def _class_index(value: StrEnum) -> int:
-    return list(type(value)).index(value)
+    return _positions(type(value))[value]
 
 
 class EndoCausalDataset(Dataset[dict[str, Any]]):
@@ -54,14 +69,25 @@ class EndoCausalDataset(Dataset[dict[str, Any]]):
     decision's ``geometry_frames``, packed; zeros when geometry is unavailable. Class targets are
     indices into their ``schemas.vocab`` enum. With ``image_size`` (height, width) every rendered
     frame is resized to it once (the policy's input size).
+
+    With ``frame_cache`` (a directory) the split's rendered, resized frames are read from a
+    ``FrameCache`` there, built on first use: the samples are equal to the reference path's
+    (no cache), and their tensors may share storage with each other and with the process's
+    kept clips, so treat them as read-only.
     """
 
     def __init__(
-        self, root: str | Path, split: Split | str, history: int, image_size: tuple[int, int] | None = None
+        self,
+        root: str | Path,
+        split: Split | str,
+        history: int,
+        image_size: tuple[int, int] | None = None,
+        frame_cache: str | Path | None = None,
     ) -> None:
         self.layout = DatasetLayout(Path(root))
+        self.split = Split(split)
         self.history = history
-        self.image_size = image_size
+        self.image_size = tuple(image_size) if image_size is not None else None
         table = self.layout.table
         self.instruction: str = self.layout.read_info()["instruction"]
         built_with = json.loads(self.layout.params.read_text())  # meta/params.json: the dataset's sections
@@ -84,9 +110,18 @@ class EndoCausalDataset(Dataset[dict[str, Any]]):
         self.steps = {episode: sorted(frames) for episode, frames in steps.items()}
         self._written_rows = {e: {f: row for row, f in enumerate(self.steps.get(e, []))} for e in self.written}
         self._arrays: dict[str, np.ndarray] = {}
+        self._clips: OrderedDict[tuple[str, tuple[int, ...]], torch.Tensor] = OrderedDict()
+        self._zeros: torch.Tensor | None = None
+        self.cache: FrameCache | None = None
+        self._recording = {d.episode_id: d.recording_id for d in self.decisions}
+        if frame_cache is not None:
+            keys = {(d.episode_id, f) for d in self.decisions for f in (d.frame_index, *self.history_frames(d))}
+            self.cache = FrameCache.open(
+                Path(frame_cache), self.layout, self.split.value, self.image_size, sorted(keys), self._render_key
+            )
 
     def __getstate__(self) -> dict[str, Any]:
-        return {**self.__dict__, "_arrays": {}}
+        return {**self.__dict__, "_arrays": {}, "_clips": OrderedDict(), "_zeros": None}
 
     def __len__(self) -> int:
         return len(self.decisions)
@@ -97,15 +132,22 @@ class EndoCausalDataset(Dataset[dict[str, Any]]):
         return self._arrays[file]
 
     def frame(self, decision: SplitDecision, frame_index: int) -> np.ndarray:
-        """The uint8 (H, W, 3) frame of ``decision``'s episode. An augmented variant's stride frame is read
+        """The uint8 (H, W, 3) frame of ``decision``'s episode (full size: :meth:`render`)."""
+        return self.render(decision.episode_id, decision.recording_id, frame_index)
+
+    def _render_key(self, episode_id: str, frame_index: int) -> np.ndarray:
+        return self.render(episode_id, self._recording[episode_id], frame_index)
+
+    def render(self, episode_id: str, recording_id: str, frame_index: int) -> np.ndarray:
+        """The uint8 (H, W, 3) frame of an episode. An augmented variant's stride frame is read
         from its pre-rendered file when the dataset has one (augment.write_frames), else rendered here
         from the original with the same ``AugmentTransform.image``."""
-        written = self._written_rows.get(decision.episode_id, {}).get(frame_index)
+        written = self._written_rows.get(episode_id, {}).get(frame_index)
         if written is not None:
-            return np.array(self._array(self.written[decision.episode_id])[written])
-        file, row = self.frames[decision.recording_id, frame_index]
+            return np.array(self._array(self.written[episode_id])[written])
+        file, row = self.frames[recording_id, frame_index]
         rgb = np.array(self._array(file)[row])
-        transform = self.transforms.get(decision.episode_id)
+        transform = self.transforms.get(episode_id)
         return transform.image(rgb) if transform is not None else rgb
 
     def history_frames(self, decision: SplitDecision) -> list[int]:
@@ -135,8 +177,40 @@ class EndoCausalDataset(Dataset[dict[str, Any]]):
         return self.samples([index])[0]
 
     def samples(self, indices: Sequence[int]) -> list[dict[str, Any]]:
-        """The samples at ``indices``, rendering each frame and packing each clip they share once
-        (a chunk of one episode: decisions between two geometry requests share their clip)."""
+        """The samples at ``indices``, rendering (or, with the frame cache, gathering) each frame and
+        packing each clip they share once (a chunk of one episode: decisions between two geometry
+        requests share their clip)."""
+        if self.cache is None:
+            return self.rendered_samples(indices)
+        decisions = [self.decisions[i] for i in indices]
+        rows = np.array(
+            [[self.cache.rows[d.episode_id, f] for f in (*self.history_frames(d), d.frame_index)] for d in decisions],
+            dtype=np.int64,
+        ).reshape(len(decisions), self.history + 1)
+        frames = self.cache.gather(rows)  # (B, history + 1, 3, h, w): history, then the current frame
+        shown = {id(d): frames[i] for i, d in enumerate(decisions)}
+        return [self._sample(d, shown[id(d)][-1], shown[id(d)][: self.history], self._kept_clip(d)) for d in decisions]
+
+    def _kept_clip(self, d: SplitDecision) -> torch.Tensor:
+        """:meth:`clip` as a tensor, kept for later calls (the zeros of every clip without maps: one tensor)."""
+        key = (d.episode_id, tuple(d.geometry_frames))
+        if key in self._clips:
+            self._clips.move_to_end(key)
+            return self._clips[key]
+        packed = self.packed(*key)
+        if packed is None:
+            if self._zeros is None:
+                self._zeros = torch.zeros((MAP_SHAPE[0], VIEWS, *MAP_SHAPE[1:]))
+            self._clips[key] = self._zeros
+        else:
+            self._clips[key] = torch.from_numpy(packed)
+        while len(self._clips) > _CLIPS_KEPT:
+            self._clips.popitem(last=False)
+        return self._clips[key]
+
+    def rendered_samples(self, indices: Sequence[int]) -> list[dict[str, Any]]:
+        """:meth:`samples` by the reference path: every frame rendered from the stored frames and
+        resized here, every clip packed here (what the frame cache must equal)."""
         rendered: dict[tuple[str, int], torch.Tensor] = {}
         packed: dict[tuple[str, tuple[int, ...]], torch.Tensor] = {}
 
@@ -154,7 +228,12 @@ class EndoCausalDataset(Dataset[dict[str, Any]]):
                 packed[key] = torch.from_numpy(self.clip(d))
             return packed[key]
 
-        return [self._sample(self.decisions[i], frame, clip) for i in indices]
+        def sample(d: SplitDecision) -> dict[str, Any]:
+            image, history = frame(d, d.frame_index), self.history_frames(d)
+            stacked = torch.stack([frame(d, f) for f in history]) if history else image[None][:0]
+            return self._sample(d, image, stacked, clip(d))
+
+        return [sample(self.decisions[i]) for i in indices]
 
     def episode_chunks(self, length: int, transitions: bool) -> list[list[list[int]]]:
         """Per episode (sorted by id), its decisions in frame order cut into consecutive chunks of ``length``.
@@ -175,13 +254,9 @@ class EndoCausalDataset(Dataset[dict[str, Any]]):
         return self.decisions[index].frame_index, self.decisions[index].is_transition
 
     def _sample(
-        self,
-        d: SplitDecision,
-        frame: Callable[[SplitDecision, int], torch.Tensor],
-        clip: Callable[[SplitDecision], torch.Tensor],
+        self, d: SplitDecision, image: torch.Tensor, history: torch.Tensor, clip: torch.Tensor
     ) -> dict[str, Any]:
         episode = self.episodes[d.episode_id]
-        image, history = frame(d, d.frame_index), self.history_frames(d)
         sample: dict[str, Any] = {
             "episode_id": d.episode_id,
             "frame_index": d.frame_index,
@@ -190,10 +265,10 @@ class EndoCausalDataset(Dataset[dict[str, Any]]):
             "is_transition": d.is_transition,
             "needs_review": d.needs_review,
             "image": image,
-            "history": torch.stack([frame(d, f) for f in history]) if history else image[None][:0],
+            "history": history,
             "instruction": self.instruction,
             "geometry_available": d.geometry_available,
-            "clip": clip(d),
+            "clip": clip,
             "reasoning": d.reasoning,
             "report_polyp_present": episode.report_polyp_present,
             "report_ulcer_present": episode.report_ulcer_present,
@@ -204,41 +279,3 @@ class EndoCausalDataset(Dataset[dict[str, Any]]):
         sample.update((name, _class_index(getattr(d, name))) for name in _CLASS_TARGETS)
         sample.update((name, getattr(d, name)) for name in _FLAGS)
         return sample
-
-
-def bench_loader(root: Path, split: Split, history: int, batch_size: int, batches: int, workers: int = 2) -> list[str]:
-    """Samples/s through a DataLoader, and the dataset's bytes per episode scaled to 400 + 2,200 episodes."""
-    dataset = EndoCausalDataset(root, split, history)
-    loader = DataLoader(
-        dataset, batch_size=batch_size, shuffle=True, num_workers=workers, generator=torch.Generator().manual_seed(0)
-    )
-    start, seen = time.perf_counter(), 0
-    for i, batch in enumerate(loader):
-        seen += len(batch["image"])
-        if i + 1 == batches:
-            break
-    rate = seen / (time.perf_counter() - start)
-    layout = dataset.layout
-    info = layout.read_info()
-    episodes = info["counts"]["episodes"]
-    decisions = sum(info["counts"]["decisions"].values())
-    augmented_rows = sum(d.variant != ORIGINAL for d in read_records(layout.table("decisions"), SplitDecision))
-    size = {
-        name: sum(p.stat().st_size for p in directory.rglob("*") if p.is_file())
-        for name, directory in (
-            ("tables", layout.tables_dir),
-            ("frames", layout.frames_dir),
-            ("pointmaps", layout.pointmaps_dir),
-        )
-    }
-    per_augmented = size["tables"] * augmented_rows / decisions / max(episodes["augmented"], 1)
-    per_original = (
-        size["frames"] + size["pointmaps"] + size["tables"] * (decisions - augmented_rows) / decisions
-    ) / episodes["original"]
-    full = 400 * per_original + 2200 * per_augmented
-    return [
-        f"loader: {seen} samples in {seen / rate:.2f} s: {rate:.1f} samples/s ({workers} workers, batch {batch_size})",
-        f"size: {per_original / 2**20:.2f} MiB per original episode, "
-        f"{per_augmented / 2**10:.1f} KiB per augmented episode; "
-        f"full scale (400 recordings + 2,200 augmented) ~ {full / 2**30:.2f} GiB",
-    ]
