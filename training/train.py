@@ -20,8 +20,10 @@ or temporal memory every loss stays, on the empty-reasoning targets or with h_k 
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
+import tempfile
 from collections import defaultdict
 from pathlib import Path
 
@@ -126,8 +128,29 @@ def train_stage(
     metrics: Path,
     encoder_dir: Path | None = None,
     init: Path | None = None,
+    frame_cache: Path | None = None,
 ) -> dict[str, float]:
-    """Stage 1 (new LoRA and modules around the frozen f_psi in ``encoder_dir``) or stage 2 (from ``init``)."""
+    """Stage 1 (new LoRA and modules around the frozen f_psi in ``encoder_dir``) or stage 2 (from ``init``).
+
+    The loader reads the training split's frames from a ``FrameCache`` in ``frame_cache``
+    (built there on first use and reused while the dataset is unchanged; None: a temporary
+    directory for this run)."""
+    with contextlib.ExitStack() as stack:
+        if frame_cache is None:
+            frame_cache = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="endocausal-frame-cache-")))
+        return _train_stage(params, stage, data, out, metrics, encoder_dir, init, frame_cache)
+
+
+def _train_stage(
+    params: TrainParams,
+    stage: int,
+    data: Path,
+    out: Path,
+    metrics: Path,
+    encoder_dir: Path | None,
+    init: Path | None,
+    frame_cache: Path,
+) -> dict[str, float]:
     os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
     seed_everything(params.seed + stage)
     device = resolve_device(params.device)
@@ -165,7 +188,9 @@ def train_stage(
             )
         model = load_checkpoint(init, spec, trainable=True)
     model.to(device).train()
-    dataset = EndoCausalDataset(data, "train", history=spec.prompt.history, image_size=spec.prompt.image_size)
+    dataset = EndoCausalDataset(
+        data, "train", history=spec.prompt.history, image_size=spec.prompt.image_size, frame_cache=frame_cache
+    )
     check_token_budget(model.processor.tokenizer, dataset.decisions, params.decode.max_new_tokens)
     builder = ChunkBuilder(
         model.processor, spec.prompt, spec.controller_state, settings.token_weights, params.loss.review, spec.ablation

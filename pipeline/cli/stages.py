@@ -351,13 +351,17 @@ def train(
     init: Path = typer.Option(None, help="stage 2: the stage 1 checkpoint"),
     out: Path = _path("checkpoint directory (replaced)"),
     metrics: Path = _path("dvclive directory (losses for dvc metrics / dvc plots)"),
+    frame_cache: Path = typer.Option(
+        Path("build/frame-cache"), help="where the loader's frame cache is built once and reused (git-ignored)"
+    ),
     params: Path = PARAMS,
 ) -> None:
     """Train StenoVLA-3D, stage 1 or 2 (SPEC §4 Training), on the training split."""
     from pipeline.config import load_params
     from pipeline.stages.train import train as run_train
 
-    means = run_train(stage, data, out, metrics, load_params(params).train, pointmap=pointmap, init=init)
+    p = load_params(params).train
+    means = run_train(stage, data, out, metrics, p, pointmap=pointmap, init=init, frame_cache=frame_cache)
     losses = ", ".join(f"{name} {value:.4f}" for name, value in means.items())
     typer.echo(f"stage {stage}: last-epoch mean losses: {losses} -> {out}")
 

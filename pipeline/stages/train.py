@@ -9,7 +9,15 @@ from training.train import train_stage
 
 
 def train(
-    stage: int, data: Path, out: Path, metrics: Path, train: TrainParams, pointmap: Path | None, init: Path | None
+    stage: int,
+    data: Path,
+    out: Path,
+    metrics: Path,
+    train: TrainParams,
+    pointmap: Path | None,
+    init: Path | None,
+    frame_cache: Path | None = None,
 ) -> dict[str, float]:
-    """Train ``stage`` (1: from the pretrained f_psi ``pointmap``; 2: from the stage 1 checkpoint ``init``)."""
-    return train_stage(train, stage, data, out, metrics, encoder_dir=pointmap, init=init)
+    """Train ``stage`` (1: from the pretrained f_psi ``pointmap``; 2: from the stage 1 checkpoint ``init``),
+    the loader's frames cached in ``frame_cache`` (None: a temporary directory)."""
+    return train_stage(train, stage, data, out, metrics, encoder_dir=pointmap, init=init, frame_cache=frame_cache)
