@@ -188,8 +188,10 @@ class EndoCausalDataset(Dataset[dict[str, Any]]):
             dtype=np.int64,
         ).reshape(len(decisions), self.history + 1)
         frames = self.cache.gather(rows)  # (B, history + 1, 3, h, w): history, then the current frame
-        shown = {id(d): frames[i] for i, d in enumerate(decisions)}
-        return [self._sample(d, shown[id(d)][-1], shown[id(d)][: self.history], self._kept_clip(d)) for d in decisions]
+        return [
+            self._sample(d, frames[i, -1], frames[i, : self.history], self._kept_clip(d))
+            for i, d in enumerate(decisions)
+        ]
 
     def _kept_clip(self, d: SplitDecision) -> torch.Tensor:
         """:meth:`clip` as a tensor, kept for later calls (the zeros of every clip without maps: one tensor)."""
