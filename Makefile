@@ -60,10 +60,13 @@ slow-envs:
 test-slow: $(STAMP) slow-envs
 	$(PYTEST) -m slow --dist loadgroup
 
-## Throughput benchmarks (never asserted in tests).
+## Throughput benchmarks (never asserted in tests). The loader's needs the assembled dataset
+## (`make demo`, or `dvc repro assemble`): without data/endocausal it says so and is skipped.
 bench: $(STAMP)
 	$(BIN)/endocausal bench render
 	$(BIN)/endocausal bench labels
+	@if [ -f data/endocausal/meta/info.json ]; then $(BIN)/endocausal bench loader; \
+	else echo "bench loader: skipped, no data/endocausal (make demo, or dvc repro assemble, builds it)"; fi
 
 clean-env:
 	rm -rf $(VENV)

@@ -203,3 +203,17 @@ def test_frame_cache_is_built_once_and_read_by_the_loader_workers(built, tmp_pat
     for rows, batch in zip(chunks, loaded, strict=True):
         _assert_same_samples(batch, first.rendered_samples(rows))
     assert [p.name for p in tmp_path.iterdir()] == [path.name], "no temporary file is left"
+
+
+def test_bench_loader_times_both_paths_on_training_batches(built, tmp_path):
+    """The benchmark runs and reports both paths and their ratio (its timings are printed, never asserted)."""
+    from schemas.vocab import Split
+    from training.loader_bench import bench_loader, training_batches
+
+    root = built / "data/endocausal"
+    dataset = EndoCausalDataset(root, "train", history=2)
+    batches = training_batches(dataset, 4, 40)
+    assert len(batches) == 40 and all(len({dataset.decisions[i].episode_id for i in b}) == 1 for b in batches)
+    lines = bench_loader(root, Split.TRAIN, 2, (32, 64), 4, 3, 2, cache_dir=tmp_path)
+    assert "decisions" in lines[0] and "reference path" in lines[1] and "x" in lines[2] and "peak RSS" in lines[2]
+    assert list(tmp_path.glob("frames-train-32x64-*.npy"))

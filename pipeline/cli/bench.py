@@ -49,17 +49,23 @@ def labels(
 def loader(
     root: Path = typer.Option(Path("data/endocausal"), help="the assembled dataset"),
     split: Split = typer.Option(Split.TRAIN, "--split", help="the split to load"),
-    batch_size: int = typer.Option(16, min=1),
-    batches: int = typer.Option(20, min=1, help="batches to time"),
+    batches: int = typer.Option(200, min=2, help="batches the frame cache path is timed on"),
+    reference_batches: int = typer.Option(20, min=2, help="batches the reference path is timed on"),
+    cache: Path = typer.Option(None, help="frame cache directory (default: a temporary one, built in the run)"),
     params: Path = PARAMS,
 ) -> None:
-    """Samples/s through a 2-worker DataLoader (train.prompt.history frames of history), and the measured
-    bytes per episode scaled to full size."""
+    """Samples/s of training batches (train.chunk_length decisions of one episode at the policy's
+    train.prompt image size and history) through a 2-worker DataLoader: the frame cache against the
+    reference path in the same run, peak memory, and the measured bytes per episode scaled to full size."""
     from pipeline.config import load_params
-    from training.dataset import bench_loader
+    from training.loader_bench import bench_loader
 
-    history = load_params(params).train.prompt.history
-    for line in bench_loader(root, split, history, batch_size, batches):
+    train = load_params(params).train
+    size = (train.prompt.image_size[0], train.prompt.image_size[1])
+    lines = bench_loader(
+        root, split, train.prompt.history, size, train.chunk_length, batches, reference_batches, cache_dir=cache
+    )
+    for line in lines:
         typer.echo(line)
 
 
