@@ -635,6 +635,7 @@ stages:
         - training/dataset.py
         - training/device.py
         - training/errors.py
+        - training/frame_cache.py
         - training/frames.py
         - training/fusion.py
         - training/memory.py
@@ -707,6 +708,7 @@ stages:
       - training/config.py
       - training/dataset.py
       - training/errors.py
+      - training/frame_cache.py
       - training/frames.py
       - training/prompting.py
       - training/recipe.py
@@ -762,6 +764,7 @@ stages:
       - training/dataset.py
       - training/device.py
       - training/errors.py
+      - training/frame_cache.py
       - training/frames.py
       - training/pointmap_encoder.py
     params:
@@ -842,6 +845,7 @@ stages:
         - training/dataset.py
         - training/device.py
         - training/errors.py
+        - training/frame_cache.py
         - training/frames.py
         - training/fusion.py
         - training/memory.py
@@ -930,6 +934,7 @@ stages:
       - training/dataset.py
       - training/device.py
       - training/errors.py
+      - training/frame_cache.py
       - training/frames.py
       - training/fusion.py
       - training/memory.py
@@ -993,6 +998,7 @@ stages:
       - training/continuous.py
       - training/dataset.py
       - training/errors.py
+      - training/frame_cache.py
       - training/frames.py
     params:
       - train.seed
@@ -1046,6 +1052,7 @@ stages:
       - training/dataset.py
       - training/device.py
       - training/errors.py
+      - training/frame_cache.py
       - training/frames.py
       - training/fusion.py
       - training/memory.py
@@ -1125,6 +1132,7 @@ stages:
       - training/dataset.py
       - training/device.py
       - training/errors.py
+      - training/frame_cache.py
       - training/frames.py
       - training/fusion.py
       - training/memory.py
