@@ -1248,6 +1248,7 @@ stages:
       - training/dataset.py
       - training/device.py
       - training/errors.py
+      - training/frame_cache.py
       - training/frames.py
       - training/fusion.py
       - training/memory.py
