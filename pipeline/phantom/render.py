@@ -32,7 +32,7 @@ OPENING_MARGIN_MM = 1.5  # a ray must pass this far into the opening plane to be
 HAZE_COLOUR = np.array([0.85, 0.8, 0.75], np.float32)
 FILM_SEED = 20_261_217  # the reflection shift's wet film (the same on every phantom)
 GLINT_SHININESS = 6.0  # the film's glints fade away from normal incidence this fast
-NO_FILM = np.zeros((1, 1), np.float32)  # the film texture of a scene without one (never read)
+NO_FILM = np.zeros((2, 3), np.float32)  # the film texture of a scene without one (never read)
 
 BACKGROUND, LUMEN, STENOSIS = 0, 1, 2
 FIRST_POLYP, FIRST_ULCER = 3, 5
@@ -129,7 +129,9 @@ class Scene:
         self.specular_strength, self.specular_shininess = specular(
             params.specular_strength, params.specular_shininess, params.shift
         )
-        self.film = wet_film(anatomy.albedo.shape[:2], FILM_SEED) if reflection and reflection.glare > 0 else None
+        self.texture = padded_texture(anatomy.albedo)
+        film = wet_film(anatomy.albedo.shape[:2], FILM_SEED) if reflection and reflection.glare > 0 else None
+        self.film = None if film is None else padded_texture(film)
         off_axis = camera.rays[:, 0] ** 2 + camera.rays[:, 1] ** 2
         vignette = 1 - params.vignetting * off_axis / off_axis.max()
         self.vignette = vignette.astype(np.float32).reshape(camera.height, camera.width)
@@ -199,43 +201,43 @@ def _lookup(table, x):
     return table[k] + (table[k + 1] - table[k]) * f
 
 
-@njit(cache=True, inline="always")
-def _wrap_index(i, n):
-    """i mod n, cheaply for the indices a texture lookup meets (at most one period out)."""
-    if i >= n:
-        i -= n
-        return i if i < n else i % n
-    if i < 0:
-        i += n
-        return i if i >= 0 else i % n
-    return i
+def padded_texture(texture: np.ndarray) -> np.ndarray:
+    """``texture`` (rows, TEX_N_THETA, ...) with its first two columns repeated after the last,
+    so a bilinear lookup at any column in [0, TEX_N_THETA] reads it without wrapping (C-contiguous)."""
+    return np.ascontiguousarray(np.concatenate([texture, texture[:, :2]], axis=1))
 
 
 @njit(cache=True, inline="always")
-def _texel_corners(n_rows, n_cols, mx, my):
-    """The four texels around (mx, my) and the weights between them, wrapping in both
-    directions (OpenCV's BORDER_WRAP): (i0, j0, i1, j1, fx, fy)."""
-    x0, y0 = np.floor(mx), np.floor(my)
-    i0, j0 = _wrap_index(int(y0), n_rows), _wrap_index(int(x0), n_cols)
-    return i0, j0, _wrap_index(i0 + 1, n_rows), _wrap_index(j0 + 1, n_cols), mx - x0, my - y0
+def _bilinear_weights(n_rows, mx, my):
+    """The texel (i0, j0) at the top left of (mx, my) in a padded texture of ``n_rows`` rows
+    (mx in [0, TEX_N_THETA], my in [0, n_rows - 1]) and the weights of its four corners."""
+    one = np.float32(1.0)
+    i0, j0 = min(int(my), n_rows - 2), int(mx)
+    fx, fy = mx - np.float32(j0), min(my - np.float32(i0), one)
+    return i0, j0, (one - fx) * (one - fy), fx * (one - fy), (one - fx) * fy, fx * fy
 
 
 @njit(cache=True, inline="always")
-def _texel(albedo, mx, my):
-    """Bilinear texture lookup (RGB)."""
-    i0, j0, i1, j1, fx, fy = _texel_corners(albedo.shape[0], albedo.shape[1], mx, my)
-    return (
-        _lerp2(albedo[..., 0], i0, j0, i1, j1, fx, fy),
-        _lerp2(albedo[..., 1], i0, j0, i1, j1, fx, fy),
-        _lerp2(albedo[..., 2], i0, j0, i1, j1, fx, fy),
-    )
+def _texel(texture, mx, my):
+    """Bilinear lookup (RGB) in a padded texture, texel units."""
+    i0, j0, w00, w01, w10, w11 = _bilinear_weights(texture.shape[0], mx, my)
+    top, bottom = texture[i0], texture[i0 + 1]
+    r = top[j0, 0] * w00 + top[j0 + 1, 0] * w01 + bottom[j0, 0] * w10 + bottom[j0 + 1, 0] * w11
+    g = top[j0, 1] * w00 + top[j0 + 1, 1] * w01 + bottom[j0, 1] * w10 + bottom[j0 + 1, 1] * w11
+    b = top[j0, 2] * w00 + top[j0 + 1, 2] * w01 + bottom[j0, 2] * w10 + bottom[j0 + 1, 2] * w11
+    return r, g, b
 
 
 @njit(cache=True, inline="always")
-def _lerp2(plane, i0, j0, i1, j1, fx, fy):
-    top = plane[i0, j0] + (plane[i0, j1] - plane[i0, j0]) * fx
-    bottom = plane[i1, j0] + (plane[i1, j1] - plane[i1, j0]) * fx
-    return top + (bottom - top) * fy
+def _texel_mono(texture, mx, my):
+    """Bilinear lookup in a padded one-channel texture, wrapping along s (the film flows)."""
+    one, n_rows = np.float32(1.0), texture.shape[0]
+    my = my % np.float32(n_rows)
+    i0, j0 = min(int(my), n_rows - 1), int(mx)
+    i1 = i0 + 1 if i0 + 1 < n_rows else 0
+    fx, fy = mx - np.float32(j0), my - np.float32(i0)
+    top = texture[i0, j0] * (one - fx) + texture[i0, j0 + 1] * fx
+    return top + (texture[i1, j0] * (one - fx) + texture[i1, j0 + 1] * fx - top) * fy
 
 
 @njit(cache=True)
@@ -259,10 +261,10 @@ def _frame_stats(z, s, rz, samples):
 
 @njit(cache=True)
 def _shade_frame(
-    z, s, col, normal, rays, vignette, albedo, exposure, eps2, spec_strength, highlight_table,
+    z, s, col, normal, rays, vignette, texture, exposure, eps2, spec_strength, highlight_table,
     film, glare, flow, glint_table, linear, depth,
 ):  # fmt: skip
-    """Linear RGB (H, W, 3) into ``linear``, in one pass: albedo (bilinear in the texture)
+    """Linear RGB (H, W, 3) into ``linear``, in one pass: albedo (bilinear in the padded ``texture``)
     times Lambert with a light at the camera (inverse-square falloff), plus specular
     highlights (and, where ``glare`` > 0, the glints of the wet ``film`` texture shifted
     ``flow`` texels along the wall), vignetted; black where the ray sees the far lumen
@@ -287,11 +289,10 @@ def _shade_frame(
             mx, my = col[y, x] * tex_x, s[y, x] * tex_y
             highlight = _lookup(highlight_table, lambert)
             if glare > 0:
-                i0, j0, i1, j1, fx, fy = _texel_corners(film.shape[0], film.shape[1], mx, my - flow)
-                highlight += glare * _lerp2(film, i0, j0, i1, j1, fx, fy) * _lookup(glint_table, lambert)
+                highlight += glare * _texel_mono(film, mx, my - flow) * _lookup(glint_table, lambert)
             spec = spec_strength * highlight * irradiance
             gain = (np.float32(0.08) + np.float32(0.92) * lambert) * irradiance
-            r, g, b = _texel(albedo, mx, my)
+            r, g, b = _texel(texture, mx, my)
             linear[y, x, 0], linear[y, x, 1], linear[y, x, 2] = r * gain + spec, g * gain + spec, b * gain + spec
 
 
@@ -430,7 +431,7 @@ def render(
         film, glare = scene.film, np.float32(params.shift.glare)
         flow = np.float32(params.shift.glare_speed_mm_per_frame * frame / TEX_DS_MM)
     _shade_frame(
-        z, s, col, normal, scene.rays, scene.vignette, anatomy.albedo, np.float32(exposure),
+        z, s, col, normal, scene.rays, scene.vignette, scene.texture, np.float32(exposure),
         np.float32(params.light_falloff_eps_mm**2), np.float32(scene.specular_strength), scene.highlight_table,
         film, glare, flow, scene.glint_table, linear, depth,
     )  # fmt: skip
