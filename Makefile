@@ -61,13 +61,16 @@ slow-envs:
 test-slow: $(STAMP) slow-envs
 	$(PYTEST) -m slow --dist loadgroup
 
-## Throughput benchmarks (never asserted in tests). The loader's needs the assembled dataset
-## (`make demo`, or `dvc repro assemble`): without data/endocausal it says so and is skipped.
+## Throughput benchmarks (never asserted in tests), each beside the path it replaced, timed in
+## the same run. The loader's needs the assembled dataset and the trials' the trained policy
+## (`make demo` builds both): without them each says so and is skipped.
 bench: $(STAMP)
 	$(BIN)/endocausal bench render
 	$(BIN)/endocausal bench labels
 	@if [ -f data/endocausal/meta/info.json ]; then $(BIN)/endocausal bench loader; \
 	else echo "bench loader: skipped, no data/endocausal (make demo, or dvc repro assemble, builds it)"; fi
+	@if [ -f models/stage2/config.json ]; then $(BIN)/endocausal bench trials; \
+	else echo "bench trials: skipped, no models/stage2 (make demo, or dvc repro train@stage2, trains it)"; fi
 
 clean-env:
 	rm -rf $(VENV)
