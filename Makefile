@@ -122,14 +122,28 @@ $(DA3_STAMP): requirements/da3.lock requirements/da3-nodeps.lock | $(STAMP)
 ## LeRobotDataset (tests/test_lerobot_reader.py), in an environment of its own (about 8 GB,
 ## 9 minutes to build here): LeRobot pins torch<2.11, which PyPI has only as the CUDA build
 ## (4.3 GB of the 8 are CUDA libraries); requirements/lerobot.in.
-LR_VENV  := .venv-lerobot
-LR_STAMP := $(LR_VENV)/.installed
+## Disk: pip keeps every downloaded wheel until its run ends, so the CUDA stack (3 GB of
+## wheels) goes in one package at a time, each wheel deleted before the next arrives, and the
+## rest from the whole lock after it. With less than LR_FREE_MB free the environment is not
+## built, and says so: the LeRobot test then skips, instead of a full disk failing the run.
+LR_VENV    := .venv-lerobot
+LR_STAMP   := $(LR_VENV)/.installed
+LR_CUDA    := $(shell grep -oE '^(nvidia-[a-z0-9-]+|torch|torchvision|triton|cuda-bindings)==' requirements/lerobot.lock | tr -d =)
+LR_FREE_MB := 12000
 
 .PHONY: lerobot-env
-lerobot-env: $(LR_STAMP)
+lerobot-env:
+	@free=$$(df -Pm . | awk 'NR == 2 {print $$4}'); \
+	if [ -f $(LR_STAMP) ] || [ "$$free" -ge $(LR_FREE_MB) ]; then $(MAKE) --no-print-directory $(LR_STAMP); \
+	else echo "lerobot-env: NOT BUILT: $$free MB free, it needs about $(LR_FREE_MB) MB; tests/test_lerobot_reader.py skips"; fi
 
 $(LR_STAMP): requirements/lerobot.lock
 	$(PYTHON) -m venv $(LR_VENV)
+	for pkg in $(LR_CUDA); do \
+	  awk -v p="$$pkg==" '/^[^ #]/ {f = index($$0, p) == 1} f' requirements/lerobot.lock > $(LR_VENV)/one.lock && \
+	  $(LR_VENV)/bin/pip install --quiet --no-deps --require-hashes -r $(LR_VENV)/one.lock || exit 1; \
+	done
+	rm $(LR_VENV)/one.lock
 	$(LR_VENV)/bin/pip install --quiet --require-hashes -r requirements/lerobot.lock
 	$(LR_VENV)/bin/pip check
 	touch $(LR_STAMP)
