@@ -49,12 +49,13 @@ test: $(STAMP)
 test-fast: $(STAMP)
 	$(PYTEST)
 
-## The environments and the browser the slow tests run against, built one after another
-## (beside the fast suite, not beside each other): two half-unpacked torch installs at once
-## filled a CI disk. DA3 first: its torch becomes hard links to the main environment's before
-## LeRobot's own torch arrives.
+## The environments and the browser the slow tests run against, beside the fast suite: DA3,
+## Label Studio and chromium side by side, then LeRobot alone. Two half-unpacked torch
+## installs at once filled a CI disk: DA3's torch becomes hard links to the main
+## environment's before LeRobot's own torch arrives.
 slow-envs:
-	$(MAKE) -j1 da3-env labelstudio-env lerobot-env chromium
+	$(MAKE) -j3 da3-env labelstudio-env chromium
+	$(MAKE) lerobot-env
 
 ## The slow end-to-end tests: the DVC end-to-end test on one worker, the others on the other
 ## (tests/conftest.py groups them).
