@@ -47,15 +47,15 @@ def run_episode(model: StenoVLA3D) -> tuple[list[dict[str, torch.Tensor]], Memor
     """chunk_losses over the episode in chunks of 3 (backward each), memory carried and detached."""
     params = tiny_params()
     model.train()
-    state = MemoryState.zeros(1, params.heads.memory_dim)
+    state = {0: MemoryState.zeros(1, params.heads.memory_dim)}
     every = []
     for chunk in episode_chunks(model, params, EPISODE, 3):
         losses, state = chunk_losses(model, chunk, state, params.loss, POS_WEIGHT)
         model.zero_grad()
         losses["total"].backward()
         every.append(losses)
-        state = state.detach()
-    return every, state
+        state = {0: state[0].detach()}
+    return every, state[0]
 
 
 def target_texts(model: StenoVLA3D) -> list[str]:

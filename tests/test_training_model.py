@@ -15,6 +15,7 @@ from pipeline.runtime.policy import Observation
 from schemas.vocab import LesionClass, ReconstructionState
 from tests.tiny_vla import INSTRUCTION, build_tiny_vla, episode_chunks, synthetic_episode, tiny_params
 from training.checkpoint import BACKBONE, load_checkpoint, save_checkpoint
+from training.chunks import ChunkBuilder, Part, stream_steps
 from training.config import DecodeParams
 from training.latency import bench_policy
 from training.memory import MemoryState
@@ -37,10 +38,10 @@ def built(tmp_path_factory):
 def _episode_losses(model, params, chunks) -> dict[str, float]:
     """Every loss summed over an episode's chunks, memory carried and detached between them."""
     totals: dict[str, float] = {}
-    state = MemoryState.zeros(1, params.heads.memory_dim)
+    state = {0: MemoryState.zeros(1, params.heads.memory_dim)}
     for chunk in chunks:
         losses, state = chunk_losses(model, chunk, state, params.loss, POS_WEIGHT)
-        state = state.detach()
+        state = {0: state[0].detach()}
         for name, value in losses.items():
             totals[name] = totals.get(name, 0.0) + value.item()
     return totals
@@ -73,7 +74,7 @@ def test_only_lora_and_new_modules_get_gradients(built):
     model.train()
     chunk = episode_chunks(model, params, EPISODES[0], 6)[0]
     model.zero_grad()
-    losses, _ = chunk_losses(model, chunk, MemoryState.zeros(1, 512), params.loss, POS_WEIGHT)
+    losses, _ = chunk_losses(model, chunk, {0: MemoryState.zeros(1, 512)}, params.loss, POS_WEIGHT)
     assert set(losses) == {"lm", "lesion", "write", "shape", "report", "total"}
     losses["total"].backward()
     groups = model.parameter_groups()
@@ -100,7 +101,7 @@ def _train(model, params, chunks, recipe, epochs) -> None:
     model.train()
     for _ in range(epochs):
         for episode in chunks:
-            state = MemoryState.zeros(1, 512)
+            state = {0: MemoryState.zeros(1, 512)}
             for chunk in episode:
                 losses, state = chunk_losses(model, chunk, state, params.loss, POS_WEIGHT)
                 optimiser.zero_grad()
@@ -108,7 +109,7 @@ def _train(model, params, chunks, recipe, epochs) -> None:
                 torch.nn.utils.clip_grad_norm_(trained, params.optimizer.grad_clip)
                 optimiser.step()
                 schedule.step()
-                state = state.detach()
+                state = {0: state[0].detach()}
     model.eval()
 
 
@@ -116,6 +117,51 @@ def _all_losses(model, params, chunks) -> list[dict[str, float]]:
     model.eval()
     with torch.no_grad():
         return [_episode_losses(model, params, c) for c in chunks]
+
+
+def test_streams_deal_every_chunk_once_each_episode_in_order_on_one_stream():
+    episodes = [[[10 * e + c] for c in range(n)] for e, n in enumerate([3, 1, 4, 2, 2])]
+    generator = torch.Generator().manual_seed(0)
+    alone = stream_steps(episodes, 1, torch.Generator().manual_seed(0))
+    assert all(len(step) == 1 for step in alone), "one stream: a chunk a step"
+    for streams in (1, 2, 3, 8):
+        steps = stream_steps(episodes, streams, generator)
+        assert all(len(step) <= streams and len({s for s, _, _ in step}) == len(step) for step in steps)
+        seen: dict[int, list[tuple[int, int, bool]]] = {}
+        for step in steps:
+            for stream, rows, end in step:
+                seen.setdefault(rows[0] // 10, []).append((stream, rows[0] % 10, end))
+        assert sorted(seen) == list(range(len(episodes)))
+        for episode, visits in seen.items():
+            assert [c for _, c, _ in visits] == list(range(len(episodes[episode]))), "chunks in order"
+            assert len({s for s, _, _ in visits}) == 1, "an episode stays on its stream"
+            assert [end for _, _, end in visits] == [False] * (len(visits) - 1) + [True]
+    assert len(stream_steps(episodes, 8, generator)) == 4, "as many steps as the longest episode has chunks"
+
+
+def test_episodes_side_by_side_give_each_the_memory_and_losses_it_gets_alone(built):
+    """Two episodes' chunks in one batch: each stream's memory and each row's LM loss as when
+    its episode is trained alone; the report loss averages the episodes that end."""
+    params, model = built
+    model.eval()  # dropout off: the same numbers both ways
+    builder = ChunkBuilder(
+        model.processor, model.spec.prompt, True, params.stage2.token_weights, params.loss.review, model.spec.ablation
+    )
+    a, b = EPISODES[0][:3], EPISODES[1][:2]
+    start = {1: MemoryState.zeros(1, 512), 0: MemoryState.zeros(1, 512)}
+    with torch.no_grad():
+        start[1] = model.memory.step(torch.randn(1, 512), start[1]).state
+        both = builder.batch([Part(1, a, [False] * 3, False), Part(0, b, [False] * 2, True)])
+        losses, after = chunk_losses(model, both, start, params.loss, POS_WEIGHT)
+        lm_a, alone_a = chunk_losses(model, builder(a, [False] * 3, False), {0: start[1]}, params.loss, POS_WEIGHT)
+        lm_b, alone_b = chunk_losses(model, builder(b, [False] * 2, True), {}, params.loss, POS_WEIGHT)
+    assert [s.rows for s in both.segments] == [range(0, 3), range(3, 5)]
+    for mine, alone in ((after[1], alone_a[0]), (after[0], alone_b[0])):
+        for field in ("h", "slots", "presence"):
+            torch.testing.assert_close(getattr(mine, field), getattr(alone, field), atol=1e-4, rtol=1e-4)
+    torch.testing.assert_close(losses["lm"], (3 * lm_a["lm"] + 2 * lm_b["lm"]) / 5, atol=1e-4, rtol=1e-4)
+    torch.testing.assert_close(losses["report"], lm_b["report"], atol=1e-5, rtol=1e-5)
+    model.train()
 
 
 def test_a_few_steps_on_two_episodes_lower_every_loss(tmp_path):
@@ -235,13 +281,13 @@ def test_seeded_training_steps_are_deterministic(tmp_path):
         model = build_tiny_vla(tmp_path / name, params, EPISODES).train()
         groups = model.parameter_groups()
         optimiser = torch.optim.AdamW([{"params": groups["lora"], "lr": 1e-3}, {"params": groups["other"], "lr": 1e-3}])
-        state = MemoryState.zeros(1, 512)
+        state = {0: MemoryState.zeros(1, 512)}
         for chunk in episode_chunks(model, params, EPISODES[1], 3):
             losses, state = chunk_losses(model, chunk, state, params.loss, POS_WEIGHT)
             optimiser.zero_grad()
             losses["total"].backward()
             optimiser.step()
-            state = state.detach()
+            state = {0: state[0].detach()}
         runs.append([p.detach().clone() for p in groups["lora"] + groups["other"]])
     assert all(torch.equal(a, b) for a, b in zip(*runs))
 

@@ -1,6 +1,9 @@
-"""Chunks: consecutive decisions of one episode, encoded for one optimiser step.
+"""Chunks: consecutive decisions of episodes trained side by side, encoded for one optimiser step.
 
-The memory runs through a chunk's stride decisions in order; transition samples (stage 2)
+A step's batch holds one segment per stream: the next ``train.chunk_length`` decisions of the
+episode that stream is on (:func:`stream_steps`), so one LM batch mixes several episodes and
+positions while each episode's memory still runs through its decisions in order. The memory
+runs through a segment's stride decisions in order; transition samples (stage 2)
 add LM and shape terms only, since the policy's memory steps on the stride alone. The
 ablation switches shape the targets: without geometry fusion no decision uses geometry
 (prompt ``unavailable``, ``o_k`` ``not observable``, no clip, no shape term); without
@@ -26,9 +29,29 @@ from training.memory import LESIONS
 from training.prompting import Encoded, chat_text, decision_output, encode, prompt_text, target_tokens
 
 
+@dataclass(frozen=True)
+class Segment:
+    """One episode's consecutive decisions in a step's batch."""
+
+    stream: int  # whose memory runs through them
+    rows: range  # their rows in the batch, in frame order
+    episode_id: str
+    episode_end: bool  # the episode's last chunk: the report loss applies, then the stream's memory resets
+
+
+@dataclass(frozen=True)
+class Part:
+    """What the builder gets for one segment: a stream's loader samples and their geometry dropout."""
+
+    stream: int
+    samples: Sequence[dict[str, Any]]
+    dropped: Sequence[bool]
+    episode_end: bool
+
+
 @dataclass
 class Chunk:
-    episode_id: str
+    segments: tuple[Segment, ...]
     encoded: Encoded
     clips: Tensor  # (G, 4, 16, 112, 112): the rows with geometry, in order
     geometry: Tensor  # (B,) bool: v_g after geometry dropout
@@ -37,12 +60,11 @@ class Chunk:
     write: Tensor  # (B, 3) memory-write targets
     review: Tensor  # (B,) sample weight: lambda_rev for needs-review samples, else 1
     shape: Tensor  # (B,) opening-shape class (meaningful where geometry)
-    report: Tensor  # (3,) the episode's polyp / ulcer / stenosis presence
-    episode_end: bool  # the episode's last chunk: the report loss applies
+    report: Tensor  # (S, 3) each segment's episode polyp / ulcer / stenosis presence
 
 
 class ChunkBuilder:
-    """Loader samples of one episode -> a ``Chunk`` (prompts, targets, token weights, memory targets)."""
+    """Loader samples of one or more episodes -> a ``Chunk`` (prompts, targets, token weights, memory targets)."""
 
     def __init__(
         self,
@@ -61,7 +83,14 @@ class ChunkBuilder:
         self.ablation = ablation
 
     def __call__(self, samples: Sequence[dict[str, Any]], dropped: Sequence[bool], episode_end: bool) -> Chunk:
+        """One episode's segment alone (stream 0)."""
+        return self.batch([Part(0, samples, dropped, episode_end)])
+
+    def batch(self, parts: Sequence[Part]) -> Chunk:
+        """The parts' samples as one batch, in order, each part a segment."""
         fusion = self.ablation.geometry_fusion
+        samples = [s for part in parts for s in part.samples]
+        dropped = [d for part in parts for d in part.dropped]
         geometry = [fusion and s["geometry_available"] and not drop for s, drop in zip(samples, dropped)]
         texts, targets = [], []
         for sample, used in zip(samples, geometry):
@@ -72,40 +101,79 @@ class ChunkBuilder:
             targets.append(target_tokens(self.processor, output, self.token_weights))
         frames = torch.cat([torch.cat([s["history"], s["image"][None]]) for s in samples])
         frames = resize(frames, self.prompt.image_size)
-        flag = torch.tensor(geometry)
-        last = samples[-1]
+        segments, start = [], 0
+        for part in parts:
+            rows = range(start, start + len(part.samples))
+            segments.append(Segment(part.stream, rows, part.samples[-1]["episode_id"], part.episode_end))
+            start = rows.stop
         return Chunk(
-            episode_id=last["episode_id"],
+            segments=tuple(segments),
             encoded=encode(self.processor, texts, list(frames), targets),
             clips=torch.stack([s["clip"] for s, used in zip(samples, geometry) if used])
             if any(geometry)
             else torch.zeros(0),
-            geometry=flag,
+            geometry=torch.tensor(geometry),
             memory_rows=torch.tensor([not s["is_transition"] for s in samples]),
             lesion=torch.tensor([[float(s[f"lesion_present_{c}"]) for c in LESIONS] for s in samples]),
             write=torch.tensor([[float(s[f"write_{c}"]) for c in LESIONS] for s in samples]),
             review=torch.tensor([self.review_weight if s["needs_review"] else 1.0 for s in samples]),
             shape=torch.tensor([s["opening_shape"] for s in samples]),
-            report=torch.tensor([float(last[f"report_{c}_present"]) for c in LESIONS]),
-            episode_end=episode_end,
+            report=torch.tensor([[float(part.samples[-1][f"report_{c}_present"]) for c in LESIONS] for part in parts]),
         )
 
 
+StepPlan = list[tuple[int, list[int], bool]]  # per segment: stream, dataset rows, the episode's last chunk
+
+
+def stream_steps(episodes: Sequence[Sequence[list[int]]], streams: int, generator: torch.Generator) -> list[StepPlan]:
+    """Every optimiser step of an epoch: the episodes (each a list of chunks) in a seeded random
+    order, dealt to ``streams`` side by side, each stream taking the next episode when its own
+    ends; a step takes the next chunk of every stream that has one. One stream: the episodes'
+    chunks one after another."""
+    queue = iter(torch.randperm(len(episodes), generator=generator).tolist())
+    current: list[int | None] = [None] * streams
+    position = [0] * streams
+    steps: list[StepPlan] = []
+    while True:
+        step: StepPlan = []
+        for stream in range(streams):
+            if current[stream] is None:
+                current[stream], position[stream] = next(queue, None), 0
+            episode = current[stream]
+            if episode is None:
+                continue
+            chunks, index = episodes[episode], position[stream]
+            last = index == len(chunks) - 1
+            step.append((stream, chunks[index], last))
+            position[stream] += 1
+            if last:
+                current[stream] = None
+        if not step:
+            return steps
+        steps.append(step)
+
+
 class EpochChunks(Dataset[Chunk]):
-    """One epoch's chunks in training order; ``dropped[i]``: decision i's geometry is dropped this epoch."""
+    """One epoch's steps (:func:`stream_steps`) in training order; ``dropped[i]``: decision i's
+    geometry is dropped this epoch."""
 
     def __init__(
         self,
         dataset: EndoCausalDataset,
-        chunks: Sequence[tuple[list[int], bool]],
+        steps: Sequence[StepPlan],
         dropped: Tensor,
         builder: ChunkBuilder,
     ) -> None:
-        self.dataset, self.chunks, self.dropped, self.builder = dataset, chunks, dropped, builder
+        self.dataset, self.steps, self.dropped, self.builder = dataset, steps, dropped, builder
 
     def __len__(self) -> int:
-        return len(self.chunks)
+        return len(self.steps)
 
     def __getitem__(self, index: int) -> Chunk:
-        rows, end = self.chunks[index]
-        return self.builder(self.dataset.samples(rows), [bool(self.dropped[i]) for i in rows], end)
+        step = self.steps[index]
+        samples = iter(self.dataset.samples([i for _, rows, _ in step for i in rows]))
+        parts = [
+            Part(stream, [next(samples) for _ in rows], [bool(self.dropped[i]) for i in rows], end)
+            for stream, rows, end in step
+        ]
+        return self.builder.batch(parts)

@@ -105,6 +105,12 @@ class RecipeParams(Section):
     schedule: Literal["constant", "cosine"] = "constant"
     stage1_epochs: int = Field(ge=1)
     stage2_epochs: int = Field(ge=1)
+    streams: int = Field(
+        1,
+        ge=1,
+        description="episodes side by side: each optimiser step takes the next chunk of each, "
+        "a batch of up to streams x train.chunk_length decisions",
+    )
 
     def epochs(self, stage: int) -> int:
         return self.stage1_epochs if stage == 1 else self.stage2_epochs
@@ -115,7 +121,13 @@ RecipeName = Literal["paper", "scratch"]
 
 class RecipesParams(Section):
     paper: RecipeParams = RecipeParams(
-        backbone_trainable=False, lr_backbone=0.0, lr_lora=5e-6, lr_other=5e-5, stage1_epochs=3, stage2_epochs=1
+        backbone_trainable=False,
+        lr_backbone=0.0,
+        lr_lora=5e-6,
+        lr_other=5e-5,
+        stage1_epochs=3,
+        stage2_epochs=1,
+        streams=4,
     )
     scratch: RecipeParams = RecipeParams(
         backbone_trainable=True,
@@ -126,6 +138,7 @@ class RecipesParams(Section):
         schedule="cosine",
         stage1_epochs=3,
         stage2_epochs=1,
+        streams=8,
     )
 
 
@@ -238,7 +251,9 @@ class TrainParams(Section):
     )
     recipes: RecipesParams = RecipesParams()
     optimizer: OptimizerParams = OptimizerParams()
-    chunk_length: int = Field(16, ge=1, description="decisions of one episode per optimiser step")
+    chunk_length: int = Field(
+        4, ge=1, description="consecutive decisions of one episode per stream and step (memory detached between)"
+    )
     loader_workers: int = Field(1, ge=0, description="DataLoader processes preparing chunks")
     stage1: StageParams = StageParams(transitions=False, controller_state=False)
     stage2: StageParams = StageParams(

@@ -1,8 +1,9 @@
 """``endocausal bench loader``: the training loader's samples/s, the frame cache against the reference path.
 
-Both paths load the same batches through the same DataLoader: training's batches (one chunk of
-``train.chunk_length`` consecutive stride decisions of one episode, episodes in a seeded random
-order, original and augmented episodes mixed as the split has them), at the policy's image
+Both paths load the same batches through the same DataLoader: training's batches (the next
+``train.chunk_length`` consecutive stride decisions of each of the recipe's ``streams``
+episodes, episodes in a seeded random order, original and augmented episodes mixed as the
+split has them), at the policy's image
 size and history. The reference path renders and resizes every frame per sample
 (``EndoCausalDataset.rendered_samples``); the fast path gathers rows of the split's
 ``FrameCache``, whose one-off build time is printed beside. Each rate is timed from the first
@@ -25,6 +26,7 @@ from torch.utils.data import DataLoader, Dataset
 from schemas.split import SplitDecision
 from schemas.tables import read_records
 from schemas.vocab import ORIGINAL, Split
+from training.chunks import stream_steps
 from training.dataset import EndoCausalDataset
 
 
@@ -44,14 +46,16 @@ def _identity(batch: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return batch
 
 
-def training_batches(dataset: EndoCausalDataset, chunk_length: int, count: int, seed: int = 0) -> list[list[int]]:
-    """``count`` training batches: the episodes' chunks, episodes in a seeded random order (as
-    ``training.train.episode_order``), repeated with a new order when one pass is too short."""
+def training_batches(
+    dataset: EndoCausalDataset, chunk_length: int, streams: int, count: int, seed: int = 0
+) -> list[list[int]]:
+    """``count`` training batches: each step's chunks of ``streams`` episodes side by side, as
+    training deals them (``training.chunks.stream_steps``), repeated when one pass is too short."""
     chunks = dataset.episode_chunks(chunk_length, transitions=False)
     generator = torch.Generator().manual_seed(seed)
     batches: list[list[int]] = []
     while len(batches) < count:
-        batches += [rows for e in torch.randperm(len(chunks), generator=generator).tolist() for rows in chunks[e]]
+        batches += [[i for _, rows, _ in step for i in rows] for step in stream_steps(chunks, streams, generator)]
     return batches[:count]
 
 
@@ -93,6 +97,7 @@ def bench_loader(
     history: int,
     image_size: tuple[int, int],
     chunk_length: int,
+    streams: int,
     batches: int,
     reference_batches: int,
     workers: int = 2,
@@ -104,14 +109,15 @@ def bench_loader(
     with tempfile.TemporaryDirectory(prefix="endocausal-frame-cache-") as tmp:
         directory = Path(cache_dir) if cache_dir is not None else Path(tmp)
         reference = EndoCausalDataset(root, split, history, image_size)
-        order = training_batches(reference, chunk_length, max(batches, reference_batches))
+        order = training_batches(reference, chunk_length, streams, max(batches, reference_batches))
         stride = sum(not d.is_transition for d in reference.decisions)
         augmented = sum(reference.decisions[i].variant != ORIGINAL for rows in order[:batches] for i in rows)
         variants = {d.episode_id: d.variant for d in reference.decisions}
         lines = [
             f"loader: {split.value} split of {root}: {len(reference)} decisions ({stride} stride) in "
-            f"{len(variants)} episodes ({sum(v == ORIGINAL for v in variants.values())} original); batch = one chunk "
-            f"of {chunk_length} stride decisions, history {history}, {image_size[0]}x{image_size[1]}, "
+            f"{len(variants)} episodes ({sum(v == ORIGINAL for v in variants.values())} original); batch = the next "
+            f"{chunk_length} stride decisions of {streams} episodes, history {history}, "
+            f"{image_size[0]}x{image_size[1]}, "
             f"{workers} workers; timed batches {augmented / max(1, sum(map(len, order[:batches]))):.0%} augmented"
         ]
 

@@ -51,6 +51,16 @@ class MemoryState:
         rows = slice(index, index + 1)
         return MemoryState(self.h[rows], self.slots[rows], self.presence[rows])
 
+    def take(self, rows: Tensor) -> MemoryState:
+        """The ``rows`` (a long index) as a batch, in that order."""
+        return MemoryState(self.h[rows], self.slots[rows], self.presence[rows])
+
+    def put(self, rows: Tensor, other: MemoryState) -> MemoryState:
+        """A copy with ``rows`` replaced by ``other``'s rows, in order (out of place: gradients flow to both)."""
+        return MemoryState(
+            *(getattr(self, f).index_copy(0, rows, getattr(other, f)) for f in ("h", "slots", "presence"))
+        )
+
     def detach(self) -> MemoryState:
         """The same values cut from the graph (a chunk boundary)."""
         return MemoryState(self.h.detach(), self.slots.detach(), self.presence.detach())

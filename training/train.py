@@ -1,18 +1,21 @@
 """The two StenoVLA-3D training stages (SPEC §4 Training) and their losses.
 
-L = l_LM L_LM + l_lesion L_lesion + l_write L_write + l_report L_report + l_shape L_shape, per chunk:
+L = l_LM L_LM + l_lesion L_lesion + l_write L_write + l_report L_report + l_shape L_shape, per step:
 - L_LM: per sample, the token-weighted mean cross-entropy of its target; needs-review samples
-  count lambda_rev; mean over the chunk's samples.
+  count lambda_rev; mean over the step's samples.
 - L_lesion, L_write: binary cross-entropy of d_k and w_k on the stride decisions' presence and
   write labels (write: positive-class weight = negatives / positives of the training split),
   lambda_rev-weighted, mean over decisions and classes.
 - L_shape: cross-entropy of W_o z_g on the decisions whose geometry is used (v_g = 1).
 - L_report: binary cross-entropy of the report heads on the episode's presence targets, in
-  the episode's last chunk.
-Each epoch visits the episodes in a seeded random order, each episode's chunks in order;
-the memory starts at zero per episode and is detached after every chunk (one step each).
+  the episode's last chunk (mean over the episodes that end in the step).
+Each epoch visits the episodes in a seeded random order, ``streams`` of them side by side
+(training/chunks.py ``stream_steps``): a step takes the next chunk of ``train.chunk_length``
+decisions of each, so its LM batch mixes episodes and positions (one episode per step leaves
+a randomly initialised backbone blind to the image: README "A policy that learns"); each
+episode's memory starts at zero and is detached after every chunk.
 The recipe (``train.recipe``, training/recipe.py; fixed in stage 1 and stored in the spec)
-sets which backbone weights learn, the learning rates, warm-up, schedule and epochs.
+sets which backbone weights learn, the learning rates, warm-up, schedule, epochs and streams.
 Ablations (``train.ablation``, fixed in stage 1 and stored in the checkpoint's spec): without
 persistent memory there is no L_write, without geometry fusion no L_shape; without reasoning
 or temporal memory every loss stays, on the empty-reasoning targets or with h_k = 0.
@@ -35,7 +38,7 @@ from torch.utils.data import DataLoader
 
 from schemas.atomic import sha256_tree
 from training.checkpoint import load_checkpoint, read_spec, save_checkpoint
-from training.chunks import Chunk, ChunkBuilder, EpochChunks
+from training.chunks import Chunk, ChunkBuilder, EpochChunks, stream_steps
 from training.config import LossWeightParams, RecipeParams, TrainParams
 from training.dataset import EndoCausalDataset
 from training.device import resolve_device, seed_everything
@@ -57,43 +60,57 @@ def write_pos_weight(dataset: EndoCausalDataset) -> Tensor:
 
 
 def chunk_losses(
-    model: StenoVLA3D, chunk: Chunk, state: MemoryState, weights: LossWeightParams, pos_weight: Tensor
-) -> tuple[dict[str, Tensor], MemoryState]:
-    """The weighted total and each loss present in ``chunk``, and the memory after its stride decisions."""
+    model: StenoVLA3D,
+    chunk: Chunk,
+    states: dict[int, MemoryState],
+    weights: LossWeightParams,
+    pos_weight: Tensor,
+) -> tuple[dict[str, Tensor], dict[int, MemoryState]]:
+    """The weighted total and each loss present in ``chunk``, and each segment's stream memory
+    after its stride decisions (``states``: each stream's memory before; zeros where absent).
+
+    The streams' memories step side by side: the t-th stride decision of every segment that has one at once."""
     device = pos_weight.device
     geometry, review = chunk.geometry.to(device), chunk.review.to(device)
     z_g = model.geometry(chunk.clips, geometry)
     out = model.decision_pass(chunk.encoded.to(device), z_g, geometry)
     assert out.lm_loss is not None
     losses = {"lm": (out.lm_loss * review).mean()}
-    steps = []
-    for row in chunk.memory_rows.nonzero().flatten().tolist():
-        step = model.memory.step(out.features[row : row + 1], state)
-        steps.append(step)
-        state = step.state
-    if steps:
-        rows = chunk.memory_rows.to(device)
-        d = torch.cat([s.lesion_logits for s in steps])
-        lesion = F.binary_cross_entropy_with_logits(d, chunk.lesion.to(device)[rows], reduction="none")
-        losses["lesion"] = (lesion.mean(1) * review[rows]).mean()
-        writes = [s.write_logits for s in steps if s.write_logits is not None]
-        if writes:
+    zeros = MemoryState.zeros(1, model.spec.heads.memory_dim, device)
+    state = MemoryState.cat([states.get(segment.stream, zeros) for segment in chunk.segments])
+    memory = [[r for r in segment.rows if chunk.memory_rows[r]] for segment in chunk.segments]
+    rows: list[int] = []
+    lesion_logits, write_logits = [], []
+    for t in range(max(map(len, memory), default=0)):
+        active = [i for i, segment_rows in enumerate(memory) if t < len(segment_rows)]
+        index = torch.tensor(active, device=device)
+        step = model.memory.step(out.features[[memory[i][t] for i in active]], state.take(index))
+        state = state.put(index, step.state)
+        rows += [memory[i][t] for i in active]
+        lesion_logits.append(step.lesion_logits)
+        if step.write_logits is not None:
+            write_logits.append(step.write_logits)
+    if rows:
+        review_rows = review[rows]
+        lesion = F.binary_cross_entropy_with_logits(
+            torch.cat(lesion_logits), chunk.lesion.to(device)[rows], reduction="none"
+        )
+        losses["lesion"] = (lesion.mean(1) * review_rows).mean()
+        if write_logits:
             write = F.binary_cross_entropy_with_logits(
-                torch.cat(writes), chunk.write.to(device)[rows], pos_weight=pos_weight, reduction="none"
+                torch.cat(write_logits), chunk.write.to(device)[rows], pos_weight=pos_weight, reduction="none"
             )
-            losses["write"] = (write.mean(1) * review[rows]).mean()
+            losses["write"] = (write.mean(1) * review_rows).mean()
     if model.shape is not None and geometry.any():
         losses["shape"] = F.cross_entropy(model.shape(z_g[geometry]), chunk.shape.to(device)[geometry])
-    if chunk.episode_end:
-        losses["report"] = F.binary_cross_entropy_with_logits(model.report(state)[0], chunk.report.to(device))
+    ends = [i for i, segment in enumerate(chunk.segments) if segment.episode_end]
+    if ends:
+        index = torch.tensor(ends, device=device)
+        losses["report"] = F.binary_cross_entropy_with_logits(
+            model.report(state.take(index)), chunk.report.to(device)[index]
+        )
     losses["total"] = sum(getattr(weights, name) * value for name, value in losses.items())
-    return losses, state
-
-
-def episode_order(chunks: list[list[list[int]]], generator: torch.Generator) -> list[tuple[list[int], bool]]:
-    """Episodes in a random order, each one's chunks in order, flagged at the episode's last chunk."""
-    order = torch.randperm(len(chunks), generator=generator).tolist()
-    return [(rows, i == len(chunks[e]) - 1) for e in order for i, rows in enumerate(chunks[e])]
+    return losses, {segment.stream: state.row(i) for i, segment in enumerate(chunk.segments)}
 
 
 def optimiser_and_schedule(
@@ -199,27 +216,33 @@ def _train_stage(
     trained = [p for group in groups.values() for p in group]
     pos_weight = write_pos_weight(dataset).to(device)
     chunks = dataset.episode_chunks(params.chunk_length, settings.transitions)
-    epochs = recipe.epochs(stage)
-    optimiser, schedule = optimiser_and_schedule(
-        groups, recipe, params.optimizer.weight_decay, epochs * sum(map(len, chunks))
-    )
     generator = torch.Generator().manual_seed(params.seed + stage)
+    plans = []  # per epoch: the decisions whose geometry is dropped, and the steps
+    for _ in range(recipe.epochs(stage)):
+        dropped = torch.rand(len(dataset), generator=generator) < params.geometry_dropout
+        plans.append((dropped, stream_steps(chunks, recipe.streams, generator)))
+    optimiser, schedule = optimiser_and_schedule(
+        groups, recipe, params.optimizer.weight_decay, sum(len(steps) for _, steps in plans)
+    )
     means: dict[str, float] = {}
     with Live(str(metrics), save_dvc_exp=False, dvcyaml=None) as live:
-        for epoch in range(epochs):
-            dropped = torch.rand(len(dataset), generator=generator) < params.geometry_dropout
-            epoch_chunks = EpochChunks(dataset, episode_order(chunks, generator), dropped, builder)
+        for epoch, (dropped, steps) in enumerate(plans):
+            epoch_chunks = EpochChunks(dataset, steps, dropped, builder)
             loader = DataLoader(epoch_chunks, batch_size=None, num_workers=params.loader_workers, collate_fn=_identity)
             sums: dict[str, list[float]] = defaultdict(list)
-            state = MemoryState.zeros(1, spec.heads.memory_dim, device)
+            states: dict[int, MemoryState] = {}
             for chunk in loader:
-                losses, state = chunk_losses(model, chunk, state, params.loss, pos_weight)
+                losses, after = chunk_losses(model, chunk, states, params.loss, pos_weight)
                 optimiser.zero_grad()
                 losses["total"].backward()
                 torch.nn.utils.clip_grad_norm_(trained, params.optimizer.grad_clip)
                 optimiser.step()
                 schedule.step()
-                state = MemoryState.zeros(1, spec.heads.memory_dim, device) if chunk.episode_end else state.detach()
+                for segment in chunk.segments:  # memory detached between chunks, reset between episodes
+                    if segment.episode_end:
+                        states.pop(segment.stream, None)
+                    else:
+                        states[segment.stream] = after[segment.stream].detach()
                 for name, value in losses.items():
                     live.log_metric(f"loss/{name}", value.item())
                     sums[name].append(value.item())
@@ -229,7 +252,7 @@ def _train_stage(
     notes = {
         "stage": stage,
         "recipe": {"name": recipe_name, **recipe.model_dump()},
-        "epochs": epochs,
+        "epochs": len(plans),
         "steps": live.step,
         "epoch_mean": means,
         "backbone_sha256": sha256_tree(spec.backbone.checkpoint),

@@ -54,16 +54,27 @@ def loader(
     cache: Path = typer.Option(None, help="frame cache directory (default: a temporary one, built in the run)"),
     params: Path = PARAMS,
 ) -> None:
-    """Samples/s of training batches (train.chunk_length decisions of one episode at the policy's
-    train.prompt image size and history) through a 2-worker DataLoader: the frame cache against the
-    reference path in the same run, peak memory, and the measured bytes per episode scaled to full size."""
+    """Samples/s of training batches (the next train.chunk_length decisions of the active recipe's
+    streams episodes, at the policy's train.prompt image size and history) through a 2-worker
+    DataLoader: the frame cache against the reference path in the same run, peak memory, and the
+    measured bytes per episode scaled to full size."""
     from pipeline.config import load_params
     from training.loader_bench import bench_loader
+    from training.recipe import resolve_recipe
 
     train = load_params(params).train
     size = (train.prompt.image_size[0], train.prompt.image_size[1])
+    streams = resolve_recipe(train)[1].streams
     lines = bench_loader(
-        root, split, train.prompt.history, size, train.chunk_length, batches, reference_batches, cache_dir=cache
+        root,
+        split,
+        train.prompt.history,
+        size,
+        train.chunk_length,
+        streams,
+        batches,
+        reference_batches,
+        cache_dir=cache,
     )
     for line in lines:
         typer.echo(line)
