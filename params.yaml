@@ -307,21 +307,21 @@ train:                    # StenoVLA-3D (SPEC §4 Training; training/): endocaus
       schedule: constant
       stage1_epochs: 3
       stage2_epochs: 1
-      streams: 4          # episodes side by side: a step is the next chunk of each (4 x 4 = 16 decisions)
+      episodes_per_step: 4  # drawn at random; a step is the next chunk of each (4 x 4 = 16 decisions)
     scratch:              # a randomly initialised backbone: every weight trained (README "A policy that learns": the sweep)
       backbone_trainable: true
       lr_backbone: 1.0e-3
       lr_lora: 1.0e-3
       lr_other: 1.0e-3
       warmup_steps: 20    # linear warm-up, then the schedule to the stage's last step
-      schedule: cosine
+      schedule: constant  # cosine: the rate has decayed before the image is read
       stage1_epochs: 3
       stage2_epochs: 1
-      streams: 8          # 8 x 4 = 32 decisions a step: one episode a step leaves the image unread
+      episodes_per_step: 4  # one episode at a time leaves the image unread (README "StenoVLA-3D training")
   optimizer:              # AdamW, in every recipe
     weight_decay: 0.01
     grad_clip: 1.0        # global norm over all trainable parameters
-  chunk_length: 4         # consecutive decisions of one episode per stream and step; memory is detached between chunks
+  chunk_length: 4         # consecutive decisions of one episode in a step; its memory is detached between chunks
   loader_workers: 1       # DataLoader processes rendering chunks (0: in the training process)
   stage1:
     transitions: false    # stride-4 samples only

@@ -15,7 +15,7 @@ from pipeline.runtime.policy import Observation
 from schemas.vocab import LesionClass, ReconstructionState
 from tests.tiny_vla import INSTRUCTION, build_tiny_vla, episode_chunks, synthetic_episode, tiny_params
 from training.checkpoint import BACKBONE, load_checkpoint, save_checkpoint
-from training.chunks import ChunkBuilder, Part, stream_steps
+from training.chunks import ChunkBuilder, Part, interleaved_steps
 from training.config import DecodeParams
 from training.latency import bench_policy
 from training.memory import MemoryState
@@ -119,29 +119,28 @@ def _all_losses(model, params, chunks) -> list[dict[str, float]]:
         return [_episode_losses(model, params, c) for c in chunks]
 
 
-def test_streams_deal_every_chunk_once_each_episode_in_order_on_one_stream():
+def test_interleaved_steps_take_every_chunk_once_each_episode_in_order():
     episodes = [[[10 * e + c] for c in range(n)] for e, n in enumerate([3, 1, 4, 2, 2])]
-    generator = torch.Generator().manual_seed(0)
-    alone = stream_steps(episodes, 1, torch.Generator().manual_seed(0))
-    assert all(len(step) == 1 for step in alone), "one stream: a chunk a step"
-    for streams in (1, 2, 3, 8):
-        steps = stream_steps(episodes, streams, generator)
-        assert all(len(step) <= streams and len({s for s, _, _ in step}) == len(step) for step in steps)
-        seen: dict[int, list[tuple[int, int, bool]]] = {}
+    for per_step in (1, 2, 3, 8):
+        steps = interleaved_steps(episodes, per_step, torch.Generator().manual_seed(per_step))
+        assert steps == interleaved_steps(episodes, per_step, torch.Generator().manual_seed(per_step)), "seeded"
+        assert all(len(step) == min(per_step, len({k for k, _, _ in step})) for step in steps), "distinct episodes"
+        assert all(len(step) <= per_step for step in steps)
+        seen: dict[int, list[tuple[int, bool]]] = {}
         for step in steps:
-            for stream, rows, end in step:
-                seen.setdefault(rows[0] // 10, []).append((stream, rows[0] % 10, end))
+            for key, rows, end in step:
+                assert rows[0] // 10 == key, "a segment's key is its episode"
+                seen.setdefault(key, []).append((rows[0] % 10, end))
         assert sorted(seen) == list(range(len(episodes)))
         for episode, visits in seen.items():
-            assert [c for _, c, _ in visits] == list(range(len(episodes[episode]))), "chunks in order"
-            assert len({s for s, _, _ in visits}) == 1, "an episode stays on its stream"
-            assert [end for _, _, end in visits] == [False] * (len(visits) - 1) + [True]
-    assert len(stream_steps(episodes, 8, generator)) == 4, "as many steps as the longest episode has chunks"
+            assert [c for c, _ in visits] == list(range(len(episodes[episode]))), "chunks in order"
+            assert [end for _, end in visits] == [False] * (len(visits) - 1) + [True]
+    assert len(interleaved_steps(episodes, 8, torch.Generator())) == 4, "all at once: the longest episode's chunks"
 
 
 def test_episodes_side_by_side_give_each_the_memory_and_losses_it_gets_alone(built):
-    """Two episodes' chunks in one batch: each stream's memory and each row's LM loss as when
-    its episode is trained alone; the report loss averages the episodes that end."""
+    """Two episodes' chunks in one batch: each one's memory and the LM loss as when each episode
+    is trained alone; the report loss averages the episodes that end."""
     params, model = built
     model.eval()  # dropout off: the same numbers both ways
     builder = ChunkBuilder(

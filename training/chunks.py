@@ -1,8 +1,9 @@
 """Chunks: consecutive decisions of episodes trained side by side, encoded for one optimiser step.
 
-A step's batch holds one segment per stream: the next ``train.chunk_length`` decisions of the
-episode that stream is on (:func:`stream_steps`), so one LM batch mixes several episodes and
-positions while each episode's memory still runs through its decisions in order. The memory
+A step's batch holds one segment per episode drawn for it: the next ``train.chunk_length``
+decisions of each of several episodes (:func:`interleaved_steps`), so one LM batch, and one
+step after another, mixes episodes and positions while each episode's memory still runs
+through its decisions in order. The memory
 runs through a segment's stride decisions in order; transition samples (stage 2)
 add LM and shape terms only, since the policy's memory steps on the stride alone. The
 ablation switches shape the targets: without geometry fusion no decision uses geometry
@@ -33,17 +34,17 @@ from training.prompting import Encoded, chat_text, decision_output, encode, prom
 class Segment:
     """One episode's consecutive decisions in a step's batch."""
 
-    stream: int  # whose memory runs through them
+    key: int  # whose memory runs through them: the episode's index in the epoch
     rows: range  # their rows in the batch, in frame order
     episode_id: str
-    episode_end: bool  # the episode's last chunk: the report loss applies, then the stream's memory resets
+    episode_end: bool  # the episode's last chunk: the report loss applies, then its memory resets
 
 
 @dataclass(frozen=True)
 class Part:
-    """What the builder gets for one segment: a stream's loader samples and their geometry dropout."""
+    """What the builder gets for one segment: an episode's loader samples and their geometry dropout."""
 
-    stream: int
+    key: int
     samples: Sequence[dict[str, Any]]
     dropped: Sequence[bool]
     episode_end: bool
@@ -83,7 +84,7 @@ class ChunkBuilder:
         self.ablation = ablation
 
     def __call__(self, samples: Sequence[dict[str, Any]], dropped: Sequence[bool], episode_end: bool) -> Chunk:
-        """One episode's segment alone (stream 0)."""
+        """One episode's segment alone (key 0)."""
         return self.batch([Part(0, samples, dropped, episode_end)])
 
     def batch(self, parts: Sequence[Part]) -> Chunk:
@@ -104,7 +105,7 @@ class ChunkBuilder:
         segments, start = [], 0
         for part in parts:
             rows = range(start, start + len(part.samples))
-            segments.append(Segment(part.stream, rows, part.samples[-1]["episode_id"], part.episode_end))
+            segments.append(Segment(part.key, rows, part.samples[-1]["episode_id"], part.episode_end))
             start = rows.stop
         return Chunk(
             segments=tuple(segments),
@@ -122,39 +123,32 @@ class ChunkBuilder:
         )
 
 
-StepPlan = list[tuple[int, list[int], bool]]  # per segment: stream, dataset rows, the episode's last chunk
+StepPlan = list[tuple[int, list[int], bool]]  # per segment: episode, dataset rows, the episode's last chunk
 
 
-def stream_steps(episodes: Sequence[Sequence[list[int]]], streams: int, generator: torch.Generator) -> list[StepPlan]:
-    """Every optimiser step of an epoch: the episodes (each a list of chunks) in a seeded random
-    order, dealt to ``streams`` side by side, each stream taking the next episode when its own
-    ends; a step takes the next chunk of every stream that has one. One stream: the episodes'
-    chunks one after another."""
-    queue = iter(torch.randperm(len(episodes), generator=generator).tolist())
-    current: list[int | None] = [None] * streams
-    position = [0] * streams
+def interleaved_steps(
+    episodes: Sequence[Sequence[list[int]]], per_step: int, generator: torch.Generator
+) -> list[StepPlan]:
+    """Every optimiser step of an epoch: each takes the next chunk of ``per_step`` episodes drawn
+    at random (seeded, without replacement, in proportion to the chunks each has left, so all
+    end together), until every chunk is taken. Each episode's chunks come in order, one step
+    after another rarely shares an episode, and a segment's key is its episode's index."""
+    left = torch.tensor([len(chunks) for chunks in episodes], dtype=torch.float)
     steps: list[StepPlan] = []
-    while True:
+    while left.sum() > 0:
+        drawn = torch.multinomial(left, min(per_step, int((left > 0).sum())), generator=generator)
         step: StepPlan = []
-        for stream in range(streams):
-            if current[stream] is None:
-                current[stream], position[stream] = next(queue, None), 0
-            episode = current[stream]
-            if episode is None:
-                continue
-            chunks, index = episodes[episode], position[stream]
-            last = index == len(chunks) - 1
-            step.append((stream, chunks[index], last))
-            position[stream] += 1
-            if last:
-                current[stream] = None
-        if not step:
-            return steps
+        for episode in sorted(drawn.tolist()):
+            chunks = episodes[episode]
+            index = len(chunks) - int(left[episode])
+            step.append((episode, chunks[index], index == len(chunks) - 1))
+            left[episode] -= 1
         steps.append(step)
+    return steps
 
 
 class EpochChunks(Dataset[Chunk]):
-    """One epoch's steps (:func:`stream_steps`) in training order; ``dropped[i]``: decision i's
+    """One epoch's steps (:func:`interleaved_steps`) in training order; ``dropped[i]``: decision i's
     geometry is dropped this epoch."""
 
     def __init__(
@@ -173,7 +167,7 @@ class EpochChunks(Dataset[Chunk]):
         step = self.steps[index]
         samples = iter(self.dataset.samples([i for _, rows, _ in step for i in rows]))
         parts = [
-            Part(stream, [next(samples) for _ in rows], [bool(self.dropped[i]) for i in rows], end)
-            for stream, rows, end in step
+            Part(key, [next(samples) for _ in rows], [bool(self.dropped[i]) for i in rows], end)
+            for key, rows, end in step
         ]
         return self.builder.batch(parts)

@@ -105,11 +105,11 @@ class RecipeParams(Section):
     schedule: Literal["constant", "cosine"] = "constant"
     stage1_epochs: int = Field(ge=1)
     stage2_epochs: int = Field(ge=1)
-    streams: int = Field(
+    episodes_per_step: int = Field(
         1,
         ge=1,
-        description="episodes side by side: each optimiser step takes the next chunk of each, "
-        "a batch of up to streams x train.chunk_length decisions",
+        description="episodes drawn for each optimiser step, which takes the next chunk of each: "
+        "a batch of up to episodes_per_step x train.chunk_length decisions",
     )
 
     def epochs(self, stage: int) -> int:
@@ -127,7 +127,7 @@ class RecipesParams(Section):
         lr_other=5e-5,
         stage1_epochs=3,
         stage2_epochs=1,
-        streams=4,
+        episodes_per_step=4,
     )
     scratch: RecipeParams = RecipeParams(
         backbone_trainable=True,
@@ -135,10 +135,10 @@ class RecipesParams(Section):
         lr_lora=1e-3,
         lr_other=1e-3,
         warmup_steps=20,
-        schedule="cosine",
+        schedule="constant",
         stage1_epochs=3,
         stage2_epochs=1,
-        streams=8,
+        episodes_per_step=4,
     )
 
 
@@ -252,7 +252,7 @@ class TrainParams(Section):
     recipes: RecipesParams = RecipesParams()
     optimizer: OptimizerParams = OptimizerParams()
     chunk_length: int = Field(
-        4, ge=1, description="consecutive decisions of one episode per stream and step (memory detached between)"
+        4, ge=1, description="consecutive decisions of one episode per step (its memory detached between chunks)"
     )
     loader_workers: int = Field(1, ge=0, description="DataLoader processes preparing chunks")
     stage1: StageParams = StageParams(transitions=False, controller_state=False)

@@ -9,13 +9,13 @@ L = l_LM L_LM + l_lesion L_lesion + l_write L_write + l_report L_report + l_shap
 - L_shape: cross-entropy of W_o z_g on the decisions whose geometry is used (v_g = 1).
 - L_report: binary cross-entropy of the report heads on the episode's presence targets, in
   the episode's last chunk (mean over the episodes that end in the step).
-Each epoch visits the episodes in a seeded random order, ``streams`` of them side by side
-(training/chunks.py ``stream_steps``): a step takes the next chunk of ``train.chunk_length``
-decisions of each, so its LM batch mixes episodes and positions (one episode per step leaves
-a randomly initialised backbone blind to the image: README "A policy that learns"); each
-episode's memory starts at zero and is detached after every chunk.
+Each step takes the next chunk of ``train.chunk_length`` decisions of the recipe's
+``episodes_per_step`` episodes, drawn at random (training/chunks.py ``interleaved_steps``), so
+its LM batch, and one step after the next, mix episodes and positions (one episode at a time
+leaves a randomly initialised backbone blind to the image: README "StenoVLA-3D training");
+each episode's memory starts at zero, is detached after every chunk and kept until its next.
 The recipe (``train.recipe``, training/recipe.py; fixed in stage 1 and stored in the spec)
-sets which backbone weights learn, the learning rates, warm-up, schedule, epochs and streams.
+sets which backbone weights learn, the learning rates, warm-up, schedule, epochs and batch.
 Ablations (``train.ablation``, fixed in stage 1 and stored in the checkpoint's spec): without
 persistent memory there is no L_write, without geometry fusion no L_shape; without reasoning
 or temporal memory every loss stays, on the empty-reasoning targets or with h_k = 0.
@@ -38,7 +38,7 @@ from torch.utils.data import DataLoader
 
 from schemas.atomic import sha256_tree
 from training.checkpoint import load_checkpoint, read_spec, save_checkpoint
-from training.chunks import Chunk, ChunkBuilder, EpochChunks, stream_steps
+from training.chunks import Chunk, ChunkBuilder, EpochChunks, interleaved_steps
 from training.config import LossWeightParams, RecipeParams, TrainParams
 from training.dataset import EndoCausalDataset
 from training.device import resolve_device, seed_everything
@@ -66,10 +66,10 @@ def chunk_losses(
     weights: LossWeightParams,
     pos_weight: Tensor,
 ) -> tuple[dict[str, Tensor], dict[int, MemoryState]]:
-    """The weighted total and each loss present in ``chunk``, and each segment's stream memory
-    after its stride decisions (``states``: each stream's memory before; zeros where absent).
+    """The weighted total and each loss present in ``chunk``, and each segment's memory after its
+    stride decisions (``states``: each episode's memory before, by segment key; zeros where absent).
 
-    The streams' memories step side by side: the t-th stride decision of every segment that has one at once."""
+    The episodes' memories step side by side: the t-th stride decision of every segment that has one at once."""
     device = pos_weight.device
     geometry, review = chunk.geometry.to(device), chunk.review.to(device)
     z_g = model.geometry(chunk.clips, geometry)
@@ -77,7 +77,7 @@ def chunk_losses(
     assert out.lm_loss is not None
     losses = {"lm": (out.lm_loss * review).mean()}
     zeros = MemoryState.zeros(1, model.spec.heads.memory_dim, device)
-    state = MemoryState.cat([states.get(segment.stream, zeros) for segment in chunk.segments])
+    state = MemoryState.cat([states.get(segment.key, zeros) for segment in chunk.segments])
     memory = [[r for r in segment.rows if chunk.memory_rows[r]] for segment in chunk.segments]
     rows: list[int] = []
     lesion_logits, write_logits = [], []
@@ -110,7 +110,7 @@ def chunk_losses(
             model.report(state.take(index)), chunk.report.to(device)[index]
         )
     losses["total"] = sum(getattr(weights, name) * value for name, value in losses.items())
-    return losses, {segment.stream: state.row(i) for i, segment in enumerate(chunk.segments)}
+    return losses, {segment.key: state.row(i) for i, segment in enumerate(chunk.segments)}
 
 
 def optimiser_and_schedule(
@@ -220,7 +220,7 @@ def _train_stage(
     plans = []  # per epoch: the decisions whose geometry is dropped, and the steps
     for _ in range(recipe.epochs(stage)):
         dropped = torch.rand(len(dataset), generator=generator) < params.geometry_dropout
-        plans.append((dropped, stream_steps(chunks, recipe.streams, generator)))
+        plans.append((dropped, interleaved_steps(chunks, recipe.episodes_per_step, generator)))
     optimiser, schedule = optimiser_and_schedule(
         groups, recipe, params.optimizer.weight_decay, sum(len(steps) for _, steps in plans)
     )
@@ -240,9 +240,9 @@ def _train_stage(
                 schedule.step()
                 for segment in chunk.segments:  # memory detached between chunks, reset between episodes
                     if segment.episode_end:
-                        states.pop(segment.stream, None)
+                        states.pop(segment.key, None)
                     else:
-                        states[segment.stream] = after[segment.stream].detach()
+                        states[segment.key] = after[segment.key].detach()
                 for name, value in losses.items():
                     live.log_metric(f"loss/{name}", value.item())
                     sums[name].append(value.item())

@@ -55,7 +55,7 @@ def loader(
     params: Path = PARAMS,
 ) -> None:
     """Samples/s of training batches (the next train.chunk_length decisions of the active recipe's
-    streams episodes, at the policy's train.prompt image size and history) through a 2-worker
+    episodes_per_step episodes, at the policy's train.prompt image size and history) through a 2-worker
     DataLoader: the frame cache against the reference path in the same run, peak memory, and the
     measured bytes per episode scaled to full size."""
     from pipeline.config import load_params
@@ -64,14 +64,14 @@ def loader(
 
     train = load_params(params).train
     size = (train.prompt.image_size[0], train.prompt.image_size[1])
-    streams = resolve_recipe(train)[1].streams
+    episodes = resolve_recipe(train)[1].episodes_per_step
     lines = bench_loader(
         root,
         split,
         train.prompt.history,
         size,
         train.chunk_length,
-        streams,
+        episodes,
         batches,
         reference_batches,
         cache_dir=cache,
