@@ -212,10 +212,10 @@ def test_bench_loader_times_both_paths_on_training_batches(built, tmp_path):
 
     root = built / "data/endocausal"
     dataset = EndoCausalDataset(root, "train", history=2)
-    batches = training_batches(dataset, 4, 1, 40)
+    batches = training_batches(dataset, 4, 1, 1, 40)
     assert len(batches) == 40 and all(len({dataset.decisions[i].episode_id for i in b}) == 1 for b in batches)
-    side_by_side = training_batches(dataset, 4, 3, 10)
+    side_by_side = training_batches(dataset, 4, 6, 3, 10)
     assert max(len({dataset.decisions[i].episode_id for i in b}) for b in side_by_side) == 3
-    lines = bench_loader(root, Split.TRAIN, 2, (32, 64), 4, 3, 3, 2, cache_dir=tmp_path)
+    lines = bench_loader(root, Split.TRAIN, 2, (32, 64), 4, 6, 3, 3, 2, cache_dir=tmp_path)
     assert "decisions" in lines[0] and "reference path" in lines[1] and "x" in lines[2] and "peak RSS" in lines[2]
     assert list(tmp_path.glob("frames-train-32x64-*.npy"))

@@ -121,21 +121,29 @@ def _all_losses(model, params, chunks) -> list[dict[str, float]]:
 
 def test_interleaved_steps_take_every_chunk_once_each_episode_in_order():
     episodes = [[[10 * e + c] for c in range(n)] for e, n in enumerate([3, 1, 4, 2, 2])]
-    for per_step in (1, 2, 3, 8):
-        steps = interleaved_steps(episodes, per_step, torch.Generator().manual_seed(per_step))
-        assert steps == interleaved_steps(episodes, per_step, torch.Generator().manual_seed(per_step)), "seeded"
-        assert all(len(step) == min(per_step, len({k for k, _, _ in step})) for step in steps), "distinct episodes"
-        assert all(len(step) <= per_step for step in steps)
-        seen: dict[int, list[tuple[int, bool]]] = {}
-        for step in steps:
-            for key, rows, end in step:
-                assert rows[0] // 10 == key, "a segment's key is its episode"
-                seen.setdefault(key, []).append((rows[0] % 10, end))
-        assert sorted(seen) == list(range(len(episodes)))
-        for episode, visits in seen.items():
-            assert [c for c, _ in visits] == list(range(len(episodes[episode]))), "chunks in order"
-            assert [end for _, end in visits] == [False] * (len(visits) - 1) + [True]
-    assert len(interleaved_steps(episodes, 8, torch.Generator())) == 4, "all at once: the longest episode's chunks"
+    for open_episodes, per_step in ((1, 1), (3, 2), (4, 3), (8, 8)):
+        steps = interleaved_steps(episodes, 2, open_episodes, per_step, torch.Generator().manual_seed(per_step))
+        again = interleaved_steps(episodes, 2, open_episodes, per_step, torch.Generator().manual_seed(per_step))
+        assert steps == again, "seeded"
+        assert all(len(step) == len({key for key, _, _, _ in step}) <= per_step for step in steps)
+        visits: dict[int, list[tuple[int, int, int, bool]]] = {}
+        for number, step in enumerate(steps):
+            for key, epoch, rows, end in step:
+                visits.setdefault(key, []).append((number, epoch, rows[0], end))
+        assert len(visits) == 2 * len(episodes), "every episode once per epoch"
+        for segments in visits.values():
+            episode = segments[0][2] // 10
+            assert [rows % 10 for _, _, rows, _ in segments] == list(range(len(episodes[episode]))), "in order"
+            assert [n for n, _, _, _ in segments] == sorted({n for n, _, _, _ in segments}), "one chunk a step"
+            assert [end for _, _, _, end in segments] == [False] * (len(segments) - 1) + [True]
+        for epoch in (0, 1):
+            assert sorted(s[0][2] // 10 for s in visits.values() if s[0][1] == epoch) == list(range(len(episodes)))
+        under_way = max(
+            len({key for key, seg in visits.items() if seg[0][0] <= n <= seg[-1][0]}) for n in range(len(steps))
+        )
+        assert under_way <= open_episodes
+    alone = interleaved_steps(episodes, 1, 1, 1, torch.Generator())
+    assert [len(step) for step in alone] == [1] * 12, "one episode at a time, chunk after chunk"
 
 
 def test_episodes_side_by_side_give_each_the_memory_and_losses_it_gets_alone(built):

@@ -1,9 +1,9 @@
 """Chunks: consecutive decisions of episodes trained side by side, encoded for one optimiser step.
 
 A step's batch holds one segment per episode drawn for it: the next ``train.chunk_length``
-decisions of each of several episodes (:func:`interleaved_steps`), so one LM batch, and one
-step after another, mixes episodes and positions while each episode's memory still runs
-through its decisions in order. The memory
+decisions of each of several episodes under way (:func:`interleaved_steps`), so one LM
+batch, and one step after another, mixes episodes and phases while each episode's memory
+still runs through its decisions in order. The memory
 runs through a segment's stride decisions in order; transition samples (stage 2)
 add LM and shape terms only, since the policy's memory steps on the stride alone. The
 ablation switches shape the targets: without geometry fusion no decision uses geometry
@@ -34,7 +34,7 @@ from training.prompting import Encoded, chat_text, decision_output, encode, prom
 class Segment:
     """One episode's consecutive decisions in a step's batch."""
 
-    key: int  # whose memory runs through them: the episode's index in the epoch
+    key: int  # whose memory runs through them: the episode's visit
     rows: range  # their rows in the batch, in frame order
     episode_id: str
     episode_end: bool  # the episode's last chunk: the report loss applies, then its memory resets
@@ -123,39 +123,50 @@ class ChunkBuilder:
         )
 
 
-StepPlan = list[tuple[int, list[int], bool]]  # per segment: episode, dataset rows, the episode's last chunk
+StepPlan = list[tuple[int, int, list[int], bool]]  # per segment: visit, epoch, dataset rows, the episode's last chunk
 
 
 def interleaved_steps(
-    episodes: Sequence[Sequence[list[int]]], per_step: int, generator: torch.Generator
+    episodes: Sequence[Sequence[list[int]]], epochs: int, open_episodes: int, per_step: int, generator: torch.Generator
 ) -> list[StepPlan]:
-    """Every optimiser step of an epoch: each takes the next chunk of ``per_step`` episodes drawn
-    at random (seeded, without replacement, in proportion to the chunks each has left, so all
-    end together), until every chunk is taken. Each episode's chunks come in order, one step
-    after another rarely shares an episode, and a segment's key is its episode's index."""
-    left = torch.tensor([len(chunks) for chunks in episodes], dtype=torch.float)
+    """Every optimiser step of a stage. Each epoch visits the episodes (each a list of chunks) in a
+    seeded random order; ``open_episodes`` visits are under way at once, the next one opening as
+    one ends (across epoch boundaries), and each step takes the next chunk of ``per_step`` of
+    them drawn at random. So each episode's chunks come in order while one step after another
+    rarely shares an episode and the open ones are at different points of their episodes (a
+    batch of one episode, or of episodes all at their start, is what the policy would learn
+    to echo). A segment's key is its visit's number, unique in the stage."""
+    queue = iter(
+        [(epoch, e) for epoch in range(epochs) for e in torch.randperm(len(episodes), generator=generator).tolist()]
+    )
+    visits = iter(range(epochs * len(episodes)))
+    under_way: list[list[int]] = []  # [visit, epoch, episode, next chunk]
     steps: list[StepPlan] = []
-    while left.sum() > 0:
-        drawn = torch.multinomial(left, min(per_step, int((left > 0).sum())), generator=generator)
+    while True:
+        while len(under_way) < open_episodes and (nxt := next(queue, None)) is not None:
+            under_way.append([next(visits), *nxt, 0])
+        if not under_way:
+            return steps
+        drawn = sorted(torch.randperm(len(under_way), generator=generator)[:per_step].tolist())
         step: StepPlan = []
-        for episode in sorted(drawn.tolist()):
-            chunks = episodes[episode]
-            index = len(chunks) - int(left[episode])
-            step.append((episode, chunks[index], index == len(chunks) - 1))
-            left[episode] -= 1
+        for index in drawn:
+            visit, epoch, episode, chunk = under_way[index]
+            last = chunk == len(episodes[episode]) - 1
+            step.append((visit, epoch, episodes[episode][chunk], last))
+            under_way[index][3] += 1
+        under_way = [entry for entry in under_way if entry[3] < len(episodes[entry[2]])]
         steps.append(step)
-    return steps
 
 
-class EpochChunks(Dataset[Chunk]):
-    """One epoch's steps (:func:`interleaved_steps`) in training order; ``dropped[i]``: decision i's
-    geometry is dropped this epoch."""
+class StageChunks(Dataset[Chunk]):
+    """A stage's steps (:func:`interleaved_steps`) in training order; ``dropped[epoch][i]``:
+    decision i's geometry is dropped in that epoch."""
 
     def __init__(
         self,
         dataset: EndoCausalDataset,
         steps: Sequence[StepPlan],
-        dropped: Tensor,
+        dropped: Sequence[Tensor],
         builder: ChunkBuilder,
     ) -> None:
         self.dataset, self.steps, self.dropped, self.builder = dataset, steps, dropped, builder
@@ -165,9 +176,9 @@ class EpochChunks(Dataset[Chunk]):
 
     def __getitem__(self, index: int) -> Chunk:
         step = self.steps[index]
-        samples = iter(self.dataset.samples([i for _, rows, _ in step for i in rows]))
+        samples = iter(self.dataset.samples([i for _, _, rows, _ in step for i in rows]))
         parts = [
-            Part(key, [next(samples) for _ in rows], [bool(self.dropped[i]) for i in rows], end)
-            for key, rows, end in step
+            Part(visit, [next(samples) for _ in rows], [bool(self.dropped[epoch][i]) for i in rows], end)
+            for visit, epoch, rows, end in step
         ]
         return self.builder.batch(parts)

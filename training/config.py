@@ -105,8 +105,9 @@ class RecipeParams(Section):
     schedule: Literal["constant", "cosine"] = "constant"
     stage1_epochs: int = Field(ge=1)
     stage2_epochs: int = Field(ge=1)
+    open_episodes: int = Field(16, ge=1, description="episode visits under way at once, each step drawing from them")
     episodes_per_step: int = Field(
-        1,
+        4,
         ge=1,
         description="episodes drawn for each optimiser step, which takes the next chunk of each: "
         "a batch of up to episodes_per_step x train.chunk_length decisions",
@@ -127,7 +128,6 @@ class RecipesParams(Section):
         lr_other=5e-5,
         stage1_epochs=3,
         stage2_epochs=1,
-        episodes_per_step=4,
     )
     scratch: RecipeParams = RecipeParams(
         backbone_trainable=True,
@@ -138,7 +138,6 @@ class RecipesParams(Section):
         schedule="constant",
         stage1_epochs=3,
         stage2_epochs=1,
-        episodes_per_step=4,
     )
 
 

@@ -2,9 +2,9 @@
 
 Both paths load the same batches through the same DataLoader: training's batches (the next
 ``train.chunk_length`` consecutive stride decisions of each of the recipe's
-``episodes_per_step`` episodes, drawn at random, original and augmented episodes mixed as the
-split has them), at the policy's image
-size and history. The reference path renders and resizes every frame per sample
+``episodes_per_step`` of its ``open_episodes`` episodes under way, drawn at random, original
+and augmented episodes mixed as the split has them), at the policy's image size and history.
+The reference path renders and resizes every frame per sample
 (``EndoCausalDataset.rendered_samples``); the fast path gathers rows of the split's
 ``FrameCache``, whose one-off build time is printed beside. Each rate is timed from the first
 batch on (the workers' start-up excluded); peak memory is each process's high-water RSS
@@ -47,16 +47,14 @@ def _identity(batch: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def training_batches(
-    dataset: EndoCausalDataset, chunk_length: int, episodes: int, count: int, seed: int = 0
+    dataset: EndoCausalDataset, chunk_length: int, open_episodes: int, episodes: int, count: int, seed: int = 0
 ) -> list[list[int]]:
-    """``count`` training batches: each step's chunks of ``episodes`` episodes, as training draws
-    them (``training.chunks.interleaved_steps``), repeated when one pass is too short."""
+    """``count`` training batches: each step's chunks of ``episodes`` of ``open_episodes`` under way,
+    as training draws them (``training.chunks.interleaved_steps``), as many epochs as it takes."""
     chunks = dataset.episode_chunks(chunk_length, transitions=False)
-    generator = torch.Generator().manual_seed(seed)
-    batches: list[list[int]] = []
-    while len(batches) < count:
-        batches += [[i for _, rows, _ in step for i in rows] for step in interleaved_steps(chunks, episodes, generator)]
-    return batches[:count]
+    epochs = -(-count * episodes // sum(map(len, chunks))) + 1
+    steps = interleaved_steps(chunks, epochs, open_episodes, episodes, torch.Generator().manual_seed(seed))
+    return [[i for _, _, rows, _ in step for i in rows] for step in steps[:count]]
 
 
 def _peak_rss(pid: int | str = "self") -> int:
@@ -97,6 +95,7 @@ def bench_loader(
     history: int,
     image_size: tuple[int, int],
     chunk_length: int,
+    open_episodes: int,
     episodes: int,
     batches: int,
     reference_batches: int,
@@ -109,14 +108,14 @@ def bench_loader(
     with tempfile.TemporaryDirectory(prefix="endocausal-frame-cache-") as tmp:
         directory = Path(cache_dir) if cache_dir is not None else Path(tmp)
         reference = EndoCausalDataset(root, split, history, image_size)
-        order = training_batches(reference, chunk_length, episodes, max(batches, reference_batches))
+        order = training_batches(reference, chunk_length, open_episodes, episodes, max(batches, reference_batches))
         stride = sum(not d.is_transition for d in reference.decisions)
         augmented = sum(reference.decisions[i].variant != ORIGINAL for rows in order[:batches] for i in rows)
         variants = {d.episode_id: d.variant for d in reference.decisions}
         lines = [
             f"loader: {split.value} split of {root}: {len(reference)} decisions ({stride} stride) in "
             f"{len(variants)} episodes ({sum(v == ORIGINAL for v in variants.values())} original); batch = the next "
-            f"{chunk_length} stride decisions of {episodes} episodes, history {history}, "
+            f"{chunk_length} stride decisions of {episodes} of {open_episodes} episodes under way, history {history}, "
             f"{image_size[0]}x{image_size[1]}, "
             f"{workers} workers; timed batches {augmented / max(1, sum(map(len, order[:batches]))):.0%} augmented"
         ]

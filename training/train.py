@@ -9,11 +9,13 @@ L = l_LM L_LM + l_lesion L_lesion + l_write L_write + l_report L_report + l_shap
 - L_shape: cross-entropy of W_o z_g on the decisions whose geometry is used (v_g = 1).
 - L_report: binary cross-entropy of the report heads on the episode's presence targets, in
   the episode's last chunk (mean over the episodes that end in the step).
-Each step takes the next chunk of ``train.chunk_length`` decisions of the recipe's
-``episodes_per_step`` episodes, drawn at random (training/chunks.py ``interleaved_steps``), so
-its LM batch, and one step after the next, mix episodes and positions (one episode at a time
+Each epoch visits the episodes in a seeded random order, the recipe's ``open_episodes`` under
+way at once; a step takes the next chunk of ``train.chunk_length`` decisions of
+``episodes_per_step`` of them drawn at random (training/chunks.py ``interleaved_steps``), so
+its LM batch, and one step after the next, mix episodes and phases (one episode at a time
 leaves a randomly initialised backbone blind to the image: README "StenoVLA-3D training");
 each episode's memory starts at zero, is detached after every chunk and kept until its next.
+``epoch_mean`` is over the steps of the last epoch's visits.
 The recipe (``train.recipe``, training/recipe.py; fixed in stage 1 and stored in the spec)
 sets which backbone weights learn, the learning rates, warm-up, schedule, epochs and batch.
 Ablations (``train.ablation``, fixed in stage 1 and stored in the checkpoint's spec): without
@@ -38,7 +40,7 @@ from torch.utils.data import DataLoader
 
 from schemas.atomic import sha256_tree
 from training.checkpoint import load_checkpoint, read_spec, save_checkpoint
-from training.chunks import Chunk, ChunkBuilder, EpochChunks, interleaved_steps
+from training.chunks import Chunk, ChunkBuilder, StageChunks, interleaved_steps
 from training.config import LossWeightParams, RecipeParams, TrainParams
 from training.dataset import EndoCausalDataset
 from training.device import resolve_device, seed_everything
@@ -217,42 +219,42 @@ def _train_stage(
     pos_weight = write_pos_weight(dataset).to(device)
     chunks = dataset.episode_chunks(params.chunk_length, settings.transitions)
     generator = torch.Generator().manual_seed(params.seed + stage)
-    plans = []  # per epoch: the decisions whose geometry is dropped, and the steps
-    for _ in range(recipe.epochs(stage)):
-        dropped = torch.rand(len(dataset), generator=generator) < params.geometry_dropout
-        plans.append((dropped, interleaved_steps(chunks, recipe.episodes_per_step, generator)))
-    optimiser, schedule = optimiser_and_schedule(
-        groups, recipe, params.optimizer.weight_decay, sum(len(steps) for _, steps in plans)
+    epochs = recipe.epochs(stage)
+    dropped = [torch.rand(len(dataset), generator=generator) < params.geometry_dropout for _ in range(epochs)]
+    steps = interleaved_steps(chunks, epochs, recipe.open_episodes, recipe.episodes_per_step, generator)
+    optimiser, schedule = optimiser_and_schedule(groups, recipe, params.optimizer.weight_decay, len(steps))
+    loader = DataLoader(
+        StageChunks(dataset, steps, dropped, builder),
+        batch_size=None,
+        num_workers=params.loader_workers,
+        collate_fn=_identity,
     )
-    means: dict[str, float] = {}
+    sums: dict[int, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))  # by the step's epoch
+    states: dict[int, MemoryState] = {}  # each visit under way: its memory after its last chunk
     with Live(str(metrics), save_dvc_exp=False, dvcyaml=None) as live:
-        for epoch, (dropped, steps) in enumerate(plans):
-            epoch_chunks = EpochChunks(dataset, steps, dropped, builder)
-            loader = DataLoader(epoch_chunks, batch_size=None, num_workers=params.loader_workers, collate_fn=_identity)
-            sums: dict[str, list[float]] = defaultdict(list)
-            states: dict[int, MemoryState] = {}
-            for chunk in loader:
-                losses, after = chunk_losses(model, chunk, states, params.loss, pos_weight)
-                optimiser.zero_grad()
-                losses["total"].backward()
-                torch.nn.utils.clip_grad_norm_(trained, params.optimizer.grad_clip)
-                optimiser.step()
-                schedule.step()
-                for segment in chunk.segments:  # memory detached between chunks, reset between episodes
-                    if segment.episode_end:
-                        states.pop(segment.key, None)
-                    else:
-                        states[segment.key] = after[segment.key].detach()
-                for name, value in losses.items():
-                    live.log_metric(f"loss/{name}", value.item())
-                    sums[name].append(value.item())
-                live.next_step()
-            means = {name: sum(values) / len(values) for name, values in sums.items()}
-            live.summary["epoch_mean"] = {**means, "epoch": epoch + 1}
+        for plan, chunk in zip(steps, loader, strict=True):
+            losses, after = chunk_losses(model, chunk, states, params.loss, pos_weight)
+            optimiser.zero_grad()
+            losses["total"].backward()
+            torch.nn.utils.clip_grad_norm_(trained, params.optimizer.grad_clip)
+            optimiser.step()
+            schedule.step()
+            for segment in chunk.segments:  # memory detached between chunks, reset between episodes
+                if segment.episode_end:
+                    states.pop(segment.key, None)
+                else:
+                    states[segment.key] = after[segment.key].detach()
+            epoch = min(e for _, e, _, _ in plan)
+            for name, value in losses.items():
+                live.log_metric(f"loss/{name}", value.item())
+                sums[epoch][name].append(value.item())
+            live.next_step()
+        means = {name: sum(values) / len(values) for name, values in sums[max(sums)].items()}
+        live.summary["epoch_mean"] = {**means, "epoch": max(sums) + 1}
     notes = {
         "stage": stage,
         "recipe": {"name": recipe_name, **recipe.model_dump()},
-        "epochs": len(plans),
+        "epochs": epochs,
         "steps": live.step,
         "epoch_mean": means,
         "backbone_sha256": sha256_tree(spec.backbone.checkpoint),

@@ -64,14 +64,15 @@ def loader(
 
     train = load_params(params).train
     size = (train.prompt.image_size[0], train.prompt.image_size[1])
-    episodes = resolve_recipe(train)[1].episodes_per_step
+    recipe = resolve_recipe(train)[1]
     lines = bench_loader(
         root,
         split,
         train.prompt.history,
         size,
         train.chunk_length,
-        episodes,
+        recipe.open_episodes,
+        recipe.episodes_per_step,
         batches,
         reference_batches,
         cache_dir=cache,
