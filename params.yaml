@@ -307,7 +307,7 @@ train:                    # StenoVLA-3D (SPEC §4 Training; training/): endocaus
       schedule: constant
       stage1_epochs: 3
       stage2_epochs: 1
-      open_episodes: 16   # episode visits under way at once (the next opens as one ends) ...
+      open_episodes: 64   # episode visits under way at most (they open at the rate they end) ...
       episodes_per_step: 4  # ... of which each step draws 4 and takes the next chunk of each (4 x 4 = 16 decisions)
     scratch:              # a randomly initialised backbone: every weight trained (README "A policy that learns": the sweep)
       backbone_trainable: true
@@ -318,7 +318,7 @@ train:                    # StenoVLA-3D (SPEC §4 Training; training/): endocaus
       schedule: constant  # cosine: the rate has decayed before the image is read
       stage1_epochs: 3
       stage2_epochs: 1
-      open_episodes: 16   # one episode at a time, or all in step, leaves the image unread (README "StenoVLA-3D training")
+      open_episodes: 64   # one episode at a time, or all in step, leaves the image unread (README "StenoVLA-3D training")
       episodes_per_step: 4
   optimizer:              # AdamW, in every recipe
     weight_decay: 0.01

@@ -130,20 +130,24 @@ def interleaved_steps(
     episodes: Sequence[Sequence[list[int]]], epochs: int, open_episodes: int, per_step: int, generator: torch.Generator
 ) -> list[StepPlan]:
     """Every optimiser step of a stage. Each epoch visits the episodes (each a list of chunks) in a
-    seeded random order; ``open_episodes`` visits are under way at once, the next one opening as
-    one ends (across epoch boundaries), and each step takes the next chunk of ``per_step`` of
-    them drawn at random. So each episode's chunks come in order while one step after another
-    rarely shares an episode and the open ones are at different points of their episodes (a
-    batch of one episode, or of episodes all at their start, is what the policy would learn
-    to echo). A segment's key is its visit's number, unique in the stage."""
+    seeded random order; each step takes the next chunk of ``per_step`` of the visits under way,
+    drawn at random. Visits open at the rate they end (one every mean-chunks / ``per_step``
+    steps, from ``per_step`` at the start up to ``open_episodes``; then the next opens as one
+    ends, across epoch boundaries), so the visits under way sit evenly spread over their
+    episodes: a step's batch, and the steps around it, are neither one episode's consecutive
+    decisions nor every episode's start or end at once (what a randomly initialised policy
+    learns to echo instead of reading the image). Each episode's chunks still come in order.
+    A segment's key is its visit's number, unique in the stage."""
     queue = iter(
         [(epoch, e) for epoch in range(epochs) for e in torch.randperm(len(episodes), generator=generator).tolist()]
     )
     visits = iter(range(epochs * len(episodes)))
+    rate = per_step * len(episodes) / max(1, sum(map(len, episodes)))  # visits ending per step, on average
     under_way: list[list[int]] = []  # [visit, epoch, episode, next chunk]
     steps: list[StepPlan] = []
     while True:
-        while len(under_way) < open_episodes and (nxt := next(queue, None)) is not None:
+        target = min(open_episodes, per_step + int(len(steps) * rate))
+        while len(under_way) < target and (nxt := next(queue, None)) is not None:
             under_way.append([next(visits), *nxt, 0])
         if not under_way:
             return steps

@@ -105,7 +105,11 @@ class RecipeParams(Section):
     schedule: Literal["constant", "cosine"] = "constant"
     stage1_epochs: int = Field(ge=1)
     stage2_epochs: int = Field(ge=1)
-    open_episodes: int = Field(16, ge=1, description="episode visits under way at once, each step drawing from them")
+    open_episodes: int = Field(
+        64,
+        ge=1,
+        description="episode visits under way at most (they open at the rate they end), each step drawing from them",
+    )
     episodes_per_step: int = Field(
         4,
         ge=1,
