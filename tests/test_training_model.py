@@ -21,7 +21,7 @@ from training.latency import bench_policy
 from training.memory import MemoryState
 from training.policy import StenoVLAPolicy
 from training.prompting import IGNORE
-from training.train import chunk_losses, optimiser_and_schedule
+from training.train import chunk_losses, optimiser_and_schedule, optimiser_step
 
 EPISODES = [synthetic_episode("ep-a", 6, seed=1), synthetic_episode("ep-b", 6, seed=2, geometry_from=3)]
 POS_WEIGHT = torch.tensor([5.0, 1.0, 5.0])
@@ -104,11 +104,7 @@ def _train(model, params, chunks, recipe, epochs) -> None:
             state = {0: MemoryState.zeros(1, 512)}
             for chunk in episode:
                 losses, state = chunk_losses(model, chunk, state, params.loss, POS_WEIGHT)
-                optimiser.zero_grad()
-                losses["total"].backward()
-                torch.nn.utils.clip_grad_norm_(trained, params.optimizer.grad_clip)
-                optimiser.step()
-                schedule.step()
+                optimiser_step(losses["total"], trained, optimiser, schedule, params.optimizer.grad_clip)
                 state = {0: state[0].detach()}
     model.eval()
 

@@ -135,6 +135,21 @@ def optimiser_and_schedule(
     return optimiser, torch.optim.lr_scheduler.LambdaLR(optimiser, factor)
 
 
+def optimiser_step(
+    total: Tensor,
+    trained: list[torch.nn.Parameter],
+    optimiser: torch.optim.Optimizer,
+    schedule: torch.optim.lr_scheduler.LRScheduler,
+    grad_clip: float,
+) -> None:
+    """One step on ``total``: gradients, the global norm clipped to ``grad_clip``, the update, the schedule."""
+    optimiser.zero_grad()
+    total.backward()
+    torch.nn.utils.clip_grad_norm_(trained, grad_clip)
+    optimiser.step()
+    schedule.step()
+
+
 def _identity(chunk: Chunk) -> Chunk:
     return chunk
 
@@ -234,11 +249,7 @@ def _train_stage(
     with Live(str(metrics), save_dvc_exp=False, dvcyaml=None) as live:
         for plan, chunk in zip(steps, loader, strict=True):
             losses, after = chunk_losses(model, chunk, states, params.loss, pos_weight)
-            optimiser.zero_grad()
-            losses["total"].backward()
-            torch.nn.utils.clip_grad_norm_(trained, params.optimizer.grad_clip)
-            optimiser.step()
-            schedule.step()
+            optimiser_step(losses["total"], trained, optimiser, schedule, params.optimizer.grad_clip)
             for segment in chunk.segments:  # memory detached between chunks, reset between episodes
                 if segment.episode_end:
                     states.pop(segment.key, None)
