@@ -309,7 +309,7 @@ train:                    # StenoVLA-3D (SPEC §4 Training; training/): endocaus
       stage2_epochs: 1
       open_episodes: 64   # episode visits under way at most (they open at the rate they end) ...
       episodes_per_step: 4  # ... of which each step draws 4 and takes the next chunk of each (4 x 4 = 16 decisions)
-    scratch:              # a randomly initialised backbone: every weight trained (README "A policy that learns": the sweep)
+    scratch:              # a randomly initialised backbone: every weight trained (README "What the scratch recipe needed": the sweep)
       backbone_trainable: true
       lr_backbone: 1.0e-3
       lr_lora: 1.0e-3
