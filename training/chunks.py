@@ -36,7 +36,6 @@ class Segment:
 
     key: int  # whose memory runs through them: the episode's visit
     rows: range  # their rows in the batch, in frame order
-    episode_id: str
     episode_end: bool  # the episode's last chunk: the report loss applies, then its memory resets
 
 
@@ -105,7 +104,7 @@ class ChunkBuilder:
         segments, start = [], 0
         for part in parts:
             rows = range(start, start + len(part.samples))
-            segments.append(Segment(part.key, rows, part.samples[-1]["episode_id"], part.episode_end))
+            segments.append(Segment(part.key, rows, part.episode_end))
             start = rows.stop
         return Chunk(
             segments=tuple(segments),
