@@ -94,6 +94,35 @@ def test_only_lora_and_new_modules_get_gradients(built):
     model.zero_grad()
 
 
+def test_memory_losses_can_be_kept_off_the_backbone(built):
+    """The scratch recipe's switch: the same losses, the backbone's gradient from the LM loss
+    alone, and the memory's from every loss as before."""
+    params, model = built
+    model.train()
+    chunk = episode_chunks(model, params, EPISODES[0], 6)[0]
+    start = {0: MemoryState.zeros(1, params.heads.memory_dim)}
+    lora = model.parameter_groups()["lora"]
+    memory = list(model.memory.parameters())
+
+    def gradients(loss_name: str, memory_trains_backbone: bool) -> tuple[dict[str, float], list[torch.Tensor]]:
+        torch.manual_seed(0)  # the same dropout masks in every pass
+        losses, _ = chunk_losses(model, chunk, start, params.loss, POS_WEIGHT, memory_trains_backbone)
+        grads = torch.autograd.grad(losses[loss_name], lora + memory, allow_unused=True)
+        zero = [torch.zeros_like(p) for p in lora + memory]
+        return {k: v.item() for k, v in losses.items()}, [z if g is None else g for g, z in zip(grads, zero)]
+
+    values_on, total_on = gradients("total", True)
+    values_off, total_off = gradients("total", False)
+    _, lm_only = gradients("lm", False)
+    assert values_on == pytest.approx(values_off, abs=0), "the switch changes gradients, not values"
+    n = len(lora)
+    for off, lm in zip(total_off[:n], lm_only[:n]):
+        assert torch.allclose(off, params.loss.lm * lm, atol=1e-7), "the backbone learns from the LM loss alone"
+    assert any(not torch.allclose(on, off, atol=1e-7) for on, off in zip(total_on[:n], total_off[:n]))
+    for on, off in zip(total_on[n:], total_off[n:]):
+        assert torch.allclose(on, off, atol=1e-6), "the memory's own gradient is unchanged"
+
+
 def _train(model, params, chunks, recipe, epochs) -> None:
     groups = model.parameter_groups()
     optimiser, schedule = optimiser_and_schedule(groups, recipe, 0.01, epochs * sum(map(len, chunks)))

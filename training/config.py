@@ -116,6 +116,11 @@ class RecipeParams(Section):
         description="episodes drawn for each optimiser step, which takes the next chunk of each: "
         "a batch of up to episodes_per_step x train.chunk_length decisions",
     )
+    memory_trains_backbone: bool = Field(
+        True,
+        description="the lesion, write and report losses reach the backbone through e_k's inputs (H~); "
+        "false stops their gradient at F_proj, so the backbone learns from the LM loss alone",
+    )
 
     def epochs(self, stage: int) -> int:
         return self.stage1_epochs if stage == 1 else self.stage2_epochs
@@ -142,6 +147,7 @@ class RecipesParams(Section):
         schedule="constant",
         stage1_epochs=3,
         stage2_epochs=1,
+        memory_trains_backbone=False,
     )
 
 

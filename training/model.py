@@ -175,8 +175,13 @@ class StenoVLA3D(nn.Module):
                 z[available] = self.encoder(clips.to(available.device))
         return z
 
-    def decision_pass(self, encoded: Encoded, z_g: Tensor, available: Tensor) -> PassOutput:
-        """Backbone over the batch, H~ = H + v_g (g * q), memory features and (with labels) the LM loss."""
+    def decision_pass(
+        self, encoded: Encoded, z_g: Tensor, available: Tensor, memory_trains_backbone: bool = True
+    ) -> PassOutput:
+        """Backbone over the batch, H~ = H + v_g (g * q), memory features and (with labels) the LM loss.
+
+        ``memory_trains_backbone=False`` detaches e_k's inputs: the same values, but the memory
+        losses then train F_proj and what follows it only."""
         inputs = encoded.inputs
         hidden = self.causal_lm.model(**inputs).last_hidden_state.float()
         if self.fusion is not None:
@@ -187,7 +192,10 @@ class StenoVLA3D(nn.Module):
         rows = torch.arange(len(hidden), device=hidden.device)
         images = (inputs["input_ids"] == self.causal_lm.config.image_token_id).unsqueeze(-1).float()
         image_mean = (conditioned * images).sum(1) / images.sum(1).clamp_min(1)
-        features = self.memory.feature(image_mean, conditioned[rows, encoded.prompt_lengths - 1])
+        last_prompt = conditioned[rows, encoded.prompt_lengths - 1]
+        if not memory_trains_backbone:
+            image_mean, last_prompt = image_mean.detach(), last_prompt.detach()
+        features = self.memory.feature(image_mean, last_prompt)
         lm_loss = None
         if encoded.labels is not None and encoded.token_weights is not None:
             lm_loss = self._lm_loss(conditioned, encoded.labels, encoded.token_weights)

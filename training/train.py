@@ -67,15 +67,17 @@ def chunk_losses(
     states: dict[int, MemoryState],
     weights: LossWeightParams,
     pos_weight: Tensor,
+    memory_trains_backbone: bool = True,
 ) -> tuple[dict[str, Tensor], dict[int, MemoryState]]:
     """The weighted total and each loss present in ``chunk``, and each segment's memory after its
-    stride decisions (``states``: each episode's memory before, by segment key; zeros where absent).
+    stride decisions (``states``: each episode's memory before, by segment key; zeros where absent;
+    ``memory_trains_backbone``: the recipe's switch, see ``StenoVLA3D.decision_pass``).
 
     The episodes' memories step side by side: the t-th stride decision of every segment that has one at once."""
     device = pos_weight.device
     geometry, review = chunk.geometry.to(device), chunk.review.to(device)
     z_g = model.geometry(chunk.clips, geometry)
-    out = model.decision_pass(chunk.encoded.to(device), z_g, geometry)
+    out = model.decision_pass(chunk.encoded.to(device), z_g, geometry, memory_trains_backbone)
     assert out.lm_loss is not None
     losses = {"lm": (out.lm_loss * review).mean()}
     zeros = MemoryState.zeros(1, model.spec.heads.memory_dim, device)
@@ -248,7 +250,7 @@ def _train_stage(
     states: dict[int, MemoryState] = {}  # each visit under way: its memory after its last chunk
     with Live(str(metrics), save_dvc_exp=False, dvcyaml=None) as live:
         for plan, chunk in zip(steps, loader, strict=True):
-            losses, after = chunk_losses(model, chunk, states, params.loss, pos_weight)
+            losses, after = chunk_losses(model, chunk, states, params.loss, pos_weight, recipe.memory_trains_backbone)
             optimiser_step(losses["total"], trained, optimiser, schedule, params.optimizer.grad_clip)
             for segment in chunk.segments:  # memory detached between chunks, reset between episodes
                 if segment.episode_end:
