@@ -929,12 +929,14 @@ stages:
       - schemas/tables.py
       - schemas/vocab.py
       - training/checkpoint.py
+      - training/chunks.py
       - training/config.py
       - training/constrained.py
       - training/dataset.py
       - training/device.py
       - training/errors.py
       - training/frame_cache.py
+      - training/frame_reading.py
       - training/frames.py
       - training/fusion.py
       - training/memory.py
@@ -1046,6 +1048,7 @@ stages:
       - schemas/tables.py
       - schemas/vocab.py
       - training/checkpoint.py
+      - training/chunks.py
       - training/config.py
       - training/constrained.py
       - training/continuous.py
@@ -1053,6 +1056,7 @@ stages:
       - training/device.py
       - training/errors.py
       - training/frame_cache.py
+      - training/frame_reading.py
       - training/frames.py
       - training/fusion.py
       - training/memory.py
@@ -1243,12 +1247,14 @@ stages:
       - schemas/tables.py
       - schemas/vocab.py
       - training/checkpoint.py
+      - training/chunks.py
       - training/config.py
       - training/constrained.py
       - training/dataset.py
       - training/device.py
       - training/errors.py
       - training/frame_cache.py
+      - training/frame_reading.py
       - training/frames.py
       - training/fusion.py
       - training/memory.py

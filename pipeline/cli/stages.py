@@ -451,6 +451,12 @@ def _echo_scores(name: str, scores: dict, split: str, metrics: Path) -> None:
         f"decisions): semantic {semantic}, action {scores['action']:.1f} %, "
         f"report {scores['report']:.1f} % -> {metrics}"
     )
+    if "frame_reading" in scores:
+        reading = scores["frame_reading"]
+        typer.echo(
+            f"  reads its frames? LM loss {reading['lm_loss_own_frames']:.4f} with its own, "
+            f"{reading['lm_loss_shuffled_frames']:.4f} with them shuffled ({reading['decisions']} decisions)"
+        )
 
 
 @app.command(rich_help_panel=PANEL)

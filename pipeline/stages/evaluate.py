@@ -1,6 +1,7 @@
 """Open-loop evaluation stage (SPEC §4, Open-loop evaluation): replay the recorded episodes of a
 split through a policy (``pipeline.evaluation.open_loop``), score them
-(``pipeline.evaluation.scores``) and write the metrics, plots and predictions.
+(``pipeline.evaluation.scores``) and write the metrics, plots and predictions. A trained
+StenoVLA-3D's metrics also say whether it reads its frames (``training.frame_reading``).
 """
 
 from __future__ import annotations
@@ -53,10 +54,15 @@ def evaluate(
 
 
 def write_evaluation(
-    results: Sequence[OpenLoopEpisode], out_dir: Path, metrics_path: Path, reasoning_trained: bool = True
+    results: Sequence[OpenLoopEpisode],
+    out_dir: Path,
+    metrics_path: Path,
+    reasoning_trained: bool = True,
+    extra: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Write metrics (DVC metrics JSON), the confusion and per-state plots and predictions.jsonl."""
-    metrics = scores(results, reasoning_trained)
+    """Write metrics (DVC metrics JSON, with ``extra`` beside the scores), the confusion and
+    per-state plots and predictions.jsonl."""
+    metrics = {**scores(results, reasoning_trained), **(extra or {})}
     with atomic_path(out_dir) as tmp:
         tmp.mkdir(parents=True)
         _write_csv(tmp / "confusion.csv", ("actual", "predicted"), confusion_rows(results))
@@ -84,9 +90,17 @@ def evaluate_checkpoint(
     ``train``, and write the report; returns (policy name, scores)."""
     if not checkpoint.is_dir():
         raise EvaluationError(f"--checkpoint {checkpoint}: no such directory (train it with dvc repro train)")
+    from training.frame_reading import frame_reading
     from training.policy import StenoVLAPolicy
 
     policy = StenoVLAPolicy.from_checkpoint(checkpoint, train)
     results = evaluate(policy, root, evaluation.split, policy.history, evaluation.lockstep, evaluation.max_decisions)
-    scores = write_evaluation(results, out, metrics, reasoning_trained=policy.model.spec.ablation.reasoning)
+    reading = frame_reading(policy.model, root, evaluation.split, train.seed)
+    scores = write_evaluation(
+        results,
+        out,
+        metrics,
+        reasoning_trained=policy.model.spec.ablation.reasoning,
+        extra={"frame_reading": reading.as_metrics()},
+    )
     return policy.name, scores
