@@ -50,8 +50,6 @@ def frame_reading(model: StenoVLA3D, root: Path, split: Split, seed: int, batch:
     builder = ChunkBuilder(model.processor, spec.prompt, spec.controller_state, TokenWeightParams(), 1.0, spec.ablation)
     device = next(model.parameters()).device
     totals = [0.0, 0.0]  # own frames, shuffled frames
-    none = torch.zeros(min(batch, len(rows)), dtype=torch.bool, device=device)
-    z_g = torch.zeros(len(none), spec.pointmap.embed_dim, device=device)
     was_training = model.training
     model.eval()
     with torch.no_grad():
@@ -61,8 +59,9 @@ def frame_reading(model: StenoVLA3D, root: Path, split: Split, seed: int, batch:
             donors = dataset.samples([rows[permutation[i]] for i in span])
             swapped = [{**s, "image": d["image"], "history": d["history"]} for s, d in zip(samples, donors)]
             for which, shown in enumerate((samples, swapped)):
-                chunk = builder(shown, [True] * len(span), False)
-                out = model.decision_pass(chunk.encoded.to(device), z_g[: len(span)], none[: len(span)])
+                chunk = builder(shown, [True] * len(span), False)  # every row's geometry dropped
+                geometry = chunk.geometry.to(device)
+                out = model.decision_pass(chunk.encoded.to(device), model.geometry(chunk.clips, geometry), geometry)
                 assert out.lm_loss is not None
                 totals[which] += out.lm_loss.sum().item()
     model.train(was_training)
