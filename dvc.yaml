@@ -880,6 +880,104 @@ stages:
             x: step
             cache: false
 
+  train_endovla:
+    foreach:  # the EndoVLA* baseline (Table I): train@stage1/@stage2 with train.endovla's switches (no geometry fusion, no memory)
+      stage1:
+        stage: 1
+        init_option: --pointmap
+        init: models/pointmap_encoder
+        desc: "The EndoVLA* baseline, stage 1: as train@stage1 with the switches of train.endovla (the same backbone, frames, instruction and actions; no geometry fusion, no temporal or persistent memory)"
+      stage2:
+        stage: 2
+        init_option: --init
+        init: models/endovla_stage1
+        desc: "The EndoVLA* baseline, stage 2 from its stage 1, as train@stage2"
+    do:
+      desc: ${item.desc}
+      cmd: endocausal train --stage ${item.stage} --params params.yaml --data data/endocausal ${item.init_option} ${item.init} --model endovla --out models/endovla_${key} --metrics metrics/train_endovla_${key}
+      deps:
+        - data/endocausal/tables
+        - data/endocausal/frames
+        - data/endocausal/pointmaps
+        - data/endocausal/meta
+        - ${item.init}
+        - ${train.backbone.checkpoint}
+        - pipeline/cli/__init__.py
+        - pipeline/cli/app.py
+        - pipeline/cli/stages.py
+        - pipeline/config.py
+        - pipeline/config_base.py
+        - pipeline/core/augment.py
+        - pipeline/core/dataset_layout.py
+        - pipeline/core/labelling.py
+        - pipeline/core/video.py
+        - pipeline/rules/__init__.py
+        - pipeline/rules/action.py
+        - pipeline/rules/geometry.py
+        - pipeline/rules/lesion_memory.py
+        - pipeline/rules/motor_command.py
+        - pipeline/rules/opening_shape.py
+        - pipeline/rules/output_format.py
+        - pipeline/rules/point_map_pack.py
+        - pipeline/rules/reasoning.py
+        - pipeline/rules/reconstruction.py
+        - pipeline/rules/report.py
+        - pipeline/rules/safety.py
+        - pipeline/rules/timeline.py
+        - pipeline/runtime/config.py
+        - pipeline/stages/train.py
+        - schemas/arrow.py
+        - schemas/atomic.py
+        - schemas/augment.py
+        - schemas/dataset.py
+        - schemas/errors.py
+        - schemas/pointmaps.py
+        - schemas/records.py
+        - schemas/split.py
+        - schemas/tables.py
+        - schemas/vocab.py
+        - training/checkpoint.py
+        - training/chunks.py
+        - training/config.py
+        - training/constrained.py
+        - training/dataset.py
+        - training/device.py
+        - training/errors.py
+        - training/frame_cache.py
+        - training/frames.py
+        - training/fusion.py
+        - training/memory.py
+        - training/model.py
+        - training/pointmap_encoder.py
+        - training/prompting.py
+        - training/recipe.py
+        - training/train.py
+      params:  # stage 2 reads its architecture from stage 1's checkpoint: the stage-1 keys re-run it through models/stage1
+        - train.seed
+        - train.device
+        - train.backbone
+        - train.lora
+        - train.prompt
+        - train.heads
+        - train.loss
+        - train.geometry_dropout
+        - train.recipe
+        - train.recipes
+        - train.optimizer
+        - train.chunk_length
+        - train.loader_workers
+        - train.${key}
+        - train.endovla
+      outs:
+        - models/endovla_${key}
+      metrics:
+        - metrics/train_endovla_${key}/metrics.json:
+            cache: false
+      plots:
+        - metrics/train_endovla_${key}/plots/metrics:
+            x: step
+            cache: false
+
   evaluate:
     desc: "Open-loop evaluation of StenoVLA-3D on the recorded test episodes (SPEC 4): greedy, at most 192 new tokens; Semantic, Action, report, per-state accuracy, confusion"
     cmd: endocausal evaluate --params params.yaml --checkpoint models/stage2 --dataset data/endocausal --out reports/evaluation/stenovla --metrics metrics/evaluate_stenovla.json
@@ -952,6 +1050,80 @@ stages:
       - reports/evaluation/stenovla
     metrics:
       - metrics/evaluate_stenovla.json:
+          cache: false
+
+  evaluate_endovla:
+    desc: "Open-loop evaluation of the EndoVLA* baseline, as evaluate: the same test decisions"
+    cmd: endocausal evaluate --params params.yaml --checkpoint models/endovla_stage2 --dataset data/endocausal --out reports/evaluation/endovla --metrics metrics/evaluate_endovla.json
+    deps:
+      - models/endovla_stage2
+      - ${train.backbone.checkpoint}
+      - data/endocausal/tables
+      - data/endocausal/frames
+      - data/endocausal/pointmaps
+      - data/endocausal/meta
+      - pipeline/cli/__init__.py
+      - pipeline/cli/app.py
+      - pipeline/cli/stages.py
+      - pipeline/config.py
+      - pipeline/config_base.py
+      - pipeline/core/augment.py
+      - pipeline/core/dataset_layout.py
+      - pipeline/core/labelling.py
+      - pipeline/core/video.py
+      - pipeline/evaluation/open_loop.py
+      - pipeline/evaluation/scores.py
+      - pipeline/rules/__init__.py
+      - pipeline/rules/action.py
+      - pipeline/rules/geometry.py
+      - pipeline/rules/lesion_memory.py
+      - pipeline/rules/motor_command.py
+      - pipeline/rules/opening_shape.py
+      - pipeline/rules/output_format.py
+      - pipeline/rules/point_map_pack.py
+      - pipeline/rules/reasoning.py
+      - pipeline/rules/reconstruction.py
+      - pipeline/rules/report.py
+      - pipeline/rules/safety.py
+      - pipeline/rules/timeline.py
+      - pipeline/runtime/config.py
+      - pipeline/runtime/lockstep.py
+      - pipeline/runtime/policy.py
+      - pipeline/stages/evaluate.py
+      - schemas/arrow.py
+      - schemas/atomic.py
+      - schemas/augment.py
+      - schemas/dataset.py
+      - schemas/errors.py
+      - schemas/pointmaps.py
+      - schemas/records.py
+      - schemas/split.py
+      - schemas/tables.py
+      - schemas/vocab.py
+      - training/checkpoint.py
+      - training/chunks.py
+      - training/config.py
+      - training/constrained.py
+      - training/dataset.py
+      - training/device.py
+      - training/errors.py
+      - training/frame_cache.py
+      - training/frame_reading.py
+      - training/frames.py
+      - training/fusion.py
+      - training/memory.py
+      - training/model.py
+      - training/pointmap_encoder.py
+      - training/policy.py
+      - training/prompting.py
+    params:
+      - evaluate
+      - train.device
+      - train.decode
+    outs:
+      - reports/evaluation/endovla
+    metrics:
+      - metrics/evaluate_endovla.json:
           cache: false
 
   train_continuous:
@@ -1168,6 +1340,103 @@ stages:
       - metrics/robot_trial_stenovla.json:
           cache: false
 
+  robot_trial_endovla:
+    desc: "Closed-loop trials of the EndoVLA* baseline, as robot_trial_stenovla, with its open-loop scores in its Table I row"
+    cmd: endocausal robot-trial --policy endovla --checkpoint models/endovla_stage2 --backend sim --params params.yaml --open-loop metrics/evaluate_endovla.json --out reports/robot_trial/endovla --metrics metrics/robot_trial_endovla.json
+    deps:
+      - models/endovla_stage2
+      - ${train.backbone.checkpoint}
+      - metrics/evaluate_endovla.json
+      - annotator/masks.py
+      - pipeline/cli/__init__.py
+      - pipeline/cli/app.py
+      - pipeline/cli/stages.py
+      - pipeline/config.py
+      - pipeline/config_base.py
+      - pipeline/core/augment.py
+      - pipeline/core/dataset_layout.py
+      - pipeline/core/executor.py
+      - pipeline/core/hulls.py
+      - pipeline/core/labelling.py
+      - pipeline/core/video.py
+      - pipeline/evaluation/table_i.py
+      - pipeline/evaluation/trials.py
+      - pipeline/phantom/anatomy.py
+      - pipeline/phantom/camera.py
+      - pipeline/phantom/episode.py
+      - pipeline/phantom/progress.py
+      - pipeline/phantom/raster.py
+      - pipeline/phantom/recordings.py
+      - pipeline/phantom/render.py
+      - pipeline/phantom/shifts.py
+      - pipeline/phantom/simulator.py
+      - pipeline/phantom/teleop.py
+      - pipeline/pointmaps/__init__.py
+      - pipeline/pointmaps/photometric.py
+      - pipeline/rules/__init__.py
+      - pipeline/rules/action.py
+      - pipeline/rules/geometry.py
+      - pipeline/rules/lesion_memory.py
+      - pipeline/rules/motor_command.py
+      - pipeline/rules/opening_shape.py
+      - pipeline/rules/output_format.py
+      - pipeline/rules/point_map_pack.py
+      - pipeline/rules/reasoning.py
+      - pipeline/rules/reconstruction.py
+      - pipeline/rules/report.py
+      - pipeline/rules/safety.py
+      - pipeline/rules/timeline.py
+      - pipeline/runtime
+      - pipeline/stages/robot_trial.py
+      - schemas/arrow.py
+      - schemas/atomic.py
+      - schemas/augment.py
+      - schemas/dataset.py
+      - schemas/errors.py
+      - schemas/pointmaps.py
+      - schemas/records.py
+      - schemas/split.py
+      - schemas/tables.py
+      - schemas/vocab.py
+      - training/checkpoint.py
+      - training/config.py
+      - training/constrained.py
+      - training/dataset.py
+      - training/device.py
+      - training/errors.py
+      - training/frame_cache.py
+      - training/frames.py
+      - training/fusion.py
+      - training/memory.py
+      - training/model.py
+      - training/pointmap_encoder.py
+      - training/policy.py
+      - training/prompting.py
+    params:
+      - seed
+      - sample.recordings
+      - sample.width
+      - sample.height
+      - sample.fps
+      - phantom
+      - motors
+      - teleop
+      - labels
+      - pointmaps
+      - assemble.instruction
+      - runtime.history
+      - runtime.max_decisions
+      - runtime.max_invalid_outputs
+      - robot_trial
+      - train.device
+      - train.decode
+      - train.endovla
+    outs:
+      - reports/robot_trial/endovla
+    metrics:
+      - metrics/robot_trial_endovla.json:
+          cache: false
+
   zero_shot:
     desc: "The trained StenoVLA-3D, unchanged, under the four zero-shot domain shifts: the test recordings re-simulated (open loop) and the seen trials (closed loop) under each (the paper's Table III)"
     cmd: endocausal zero-shot --policy stenovla --checkpoint models/stage2 --dataset data/endocausal --params params.yaml --out reports/zero_shot --table reports/table_zero_shot.md --metrics metrics/zero_shot.json
@@ -1295,10 +1564,11 @@ stages:
 
   results:
     desc: Table I of every policy (Semantic, Action, Esophag., Colon., Avg.) beside the paper's row, with per-decision latency, and each policy's success on unseen phantoms (generalisation)
-    cmd: endocausal results metrics/robot_trial_stenovla.json metrics/robot_trial_expert.json metrics/robot_trial_forward.json metrics/robot_trial_random.json --open-loop continuous=metrics/evaluate_continuous.json --out reports/table_i.md
+    cmd: endocausal results metrics/robot_trial_stenovla.json metrics/robot_trial_endovla.json metrics/robot_trial_expert.json metrics/robot_trial_forward.json metrics/robot_trial_random.json --open-loop continuous=metrics/evaluate_continuous.json --out reports/table_i.md
     deps:
       - metrics/evaluate_continuous.json
       - metrics/robot_trial_stenovla.json
+      - metrics/robot_trial_endovla.json
       - metrics/robot_trial_expert.json
       - metrics/robot_trial_forward.json
       - metrics/robot_trial_random.json

@@ -349,6 +349,11 @@ train:                    # StenoVLA-3D (SPEC §4 Training; training/): endocaus
     temporal_memory: true # false: no GRU, h_k = 0 for the lesion head, slots and report; history frames stay in the prompt
     persistent_memory: true   # false: no lesion slots / write head, s = p = 0 (no write loss); the report reads h_K
     geometry_fusion: true # false: v_g = 0 always (no residual, no shape head or loss); o_k target `not observable`
+  endovla:                # the EndoVLA* baseline of Table I (train_endovla, endocausal train --model endovla): the same
+    reasoning: true       # backbone, frames, instruction and action space trained by the same recipe and stages,
+    temporal_memory: false  # without the memory components ...
+    persistent_memory: false
+    geometry_fusion: false  # ... and without geometry fusion
   continuous:             # the continuous-action baseline (Table I's pi0.5 row): a CNN regressing the motor command
     channels: [16, 32, 64]  # stride-2 3x3 convs over the train.prompt frames (history + current, stacked)
     epochs: 8

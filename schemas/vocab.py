@@ -185,8 +185,19 @@ class PolicyName(StrEnum):
 
     EXPERT = "expert"  # the rule-based expert: the labelling rules on the simulator's ground truth
     STENOVLA = "stenovla"  # the trained StenoVLA-3D
+    ENDOVLA = "endovla"  # the paper's EndoVLA* baseline: the same backbone trained without geometry fusion or memory
     FORWARD = "forward"  # reference: forward at every decision, stop at the decision budget
     RANDOM = "random"  # reference: a uniformly random motion action, seeded per trial
+
+
+class TrainedPolicy(StrEnum):
+    """The policies trained by this project's stages (``endocausal train --model``), run from a checkpoint."""
+
+    STENOVLA = "stenovla"
+    ENDOVLA = "endovla"
+
+
+TRAINED_POLICIES = frozenset(PolicyName(policy) for policy in TrainedPolicy)
 
 
 class TrialBackend(StrEnum):

@@ -11,6 +11,7 @@ import pyarrow.parquet as pq
 import pytest
 import yaml
 
+from pipeline.config import load_params
 from pipeline.rules.action import centre_offset, motion_action
 from schemas.records import Decision
 from schemas.tables import read_records
@@ -48,8 +49,9 @@ def _changed(status: str) -> set[str]:
 
 def _assert_trained(project: Path) -> None:
     """What the training stages leave: both stages' losses and plots, the LoRA adapters, the
-    controller state in stage 2 only, f_psi's reconstruction loss; and the policy benchmark
-    runs on the trained checkpoint."""
+    controller state in stage 2 only, f_psi's reconstruction loss, the EndoVLA* baseline's
+    switches in its checkpoint and its row in Table I; and the policy benchmark runs on the
+    trained checkpoint."""
     for stage in ("stage1", "stage2"):
         summary = json.loads((project / f"metrics/train_{stage}/metrics.json").read_text())
         assert {"lm", "lesion", "write", "report", "total"} <= set(summary["loss"]) | set(summary["epoch_mean"])
@@ -57,6 +59,11 @@ def _assert_trained(project: Path) -> None:
         assert (project / f"models/{stage}/lora/adapter_model.safetensors").is_file()
     assert not read_spec(project / "models/stage1").controller_state
     assert read_spec(project / "models/stage2").controller_state
+    endovla = load_params(project / "params.yaml").train.endovla
+    assert read_spec(project / "models/endovla_stage2").ablation == endovla and not endovla.geometry_fusion
+    table = (project / "reports/table_i.md").read_text()
+    assert "| stenovla, scratch recipe (simulated phantom) |" in table
+    assert "| endovla, scratch recipe (simulated phantom) |" in table
     pretrain = json.loads((project / "metrics/pretrain_pointmap/metrics.json").read_text())
     assert "reconstruction_l1" in pretrain["pretrain"]
     bench = run(["endocausal", "bench", "policy", "--params", "params.yaml", "--checkpoint", "models/stage2"], project)

@@ -23,7 +23,7 @@ def _metrics(policy: str, semantic: float | None, esophag: float, colon: float, 
     }
 
 
-def test_rows_follow_the_paper_row_in_the_given_order(tmp_path):
+def test_rows_follow_the_paper_rows_in_the_given_order(tmp_path):
     paths = []
     policies = (
         _metrics("stenovla3d", 10.0, 50.0, 0.0) | {"recipe": "scratch"},
@@ -42,12 +42,14 @@ def test_rows_follow_the_paper_row_in_the_given_order(tmp_path):
     stenovla = (
         "| stenovla3d, scratch recipe (simulated phantom) | 10.0 | 10.0 | 50.0 | 0.0 | 17.5 | 2 | decision 0.500 s"
     )
-    assert lines[3].startswith(stenovla)
-    assert lines[4].startswith("| expert (simulated phantom) | -- | -- | 100.0 | 100.0 | 100.0 | 2 |")
-    assert lines[5].startswith("| forward (simulated phantom) | -- | -- | 0.0 | 0.0 | 0.0 | 2 |")
-    assert lines[6].startswith("| random (simulated phantom) | -- | -- | 0.0 | 0.0 | 0.0 | 2 |")
-    assert lines[7] == "" and lines[8].startswith("| Generalisation (unseen phantoms) | Esophag. | Colon. | Avg. |")
-    assert lines[10:14] == [
+    assert lines[3] == "| EndoVLA* (paper, physical robot) | 80.2 | 67.3 | 50.0 | 55.6 | 63.3 | 36 | 35.12 s |"
+    assert lines[4] == "| pi0.5 (paper, physical robot) | -- | 55.2 | 33.3 | 22.2 | 36.9 | 36 | 1.45 s |"
+    assert lines[5].startswith(stenovla)
+    assert lines[6].startswith("| expert (simulated phantom) | -- | -- | 100.0 | 100.0 | 100.0 | 2 |")
+    assert lines[7].startswith("| forward (simulated phantom) | -- | -- | 0.0 | 0.0 | 0.0 | 2 |")
+    assert lines[8].startswith("| random (simulated phantom) | -- | -- | 0.0 | 0.0 | 0.0 | 2 |")
+    assert lines[9] == "" and lines[10].startswith("| Generalisation (unseen phantoms) | Esophag. | Colon. | Avg. |")
+    assert lines[12:16] == [
         "| stenovla3d | 0.0 | 0.0 | 0.0 | 3 |",
         "| expert | 50.0 | 50.0 | 50.0 | 3 |",
         "| forward | 0.0 | 0.0 | 0.0 | 3 |",

@@ -10,9 +10,11 @@ import torch
 import yaml
 
 from pipeline.config import load_params
+from pipeline.evaluation.trials import TrialError
 from pipeline.rules.output_format import parse_output
 from pipeline.runtime.policy import Observation
-from schemas.vocab import OpeningShape, ReconstructionState
+from pipeline.stages.robot_trial import policy_spec
+from schemas.vocab import OpeningShape, PolicyName, ReconstructionState
 from tests.tiny_vla import INSTRUCTION, build_tiny_vla, episode_chunks, synthetic_episode, tiny_params
 from training.checkpoint import read_spec, save_checkpoint
 from training.config import AblationParams, DecodeParams
@@ -164,3 +166,21 @@ def test_checkpoint_round_trip_keeps_the_switches(full, tmp_path):
     assert answers[0] == answers[1]
     with pytest.raises(ValueError, match="train.ablation"):
         train_stage(tiny_params(), 2, tmp_path, tmp_path / "out", tmp_path / "metrics", init=tmp_path / "ckpt")
+
+
+def test_the_endovla_baseline_is_the_model_without_geometry_or_memory(full, tmp_path):
+    """Table I's EndoVLA* row: the same backbone, frames and instruction, no geometry fusion and no
+    memory; the trials refuse to score another model's checkpoint as it."""
+    params = load_params(ROOT / "params.yaml")
+    switches = params.train.endovla
+    assert switches == AblationParams(temporal_memory=False, persistent_memory=False, geometry_fusion=False)
+    model = ablated(full, **switches.model_dump())
+    assert model.fusion is None and model.memory.gru is None and model.memory.write is None
+    endovla = save_checkpoint(model, tmp_path / "endovla", {"stage": 2})
+    stenovla = save_checkpoint(full, tmp_path / "stenovla", {"stage": 2})
+    assert policy_spec(PolicyName.ENDOVLA, endovla, params).checkpoint == endovla
+    with pytest.raises(TrialError, match=r"stenovla: trained with the switches .* train\.endovla"):
+        policy_spec(PolicyName.ENDOVLA, stenovla, params)
+    with pytest.raises(TrialError, match="--policy endovla needs --checkpoint"):
+        policy_spec(PolicyName.ENDOVLA, tmp_path / "missing", params)
+    assert policy_spec(PolicyName.STENOVLA, stenovla, params).checkpoint == stenovla

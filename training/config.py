@@ -273,4 +273,9 @@ class TrainParams(Section):
     decode: DecodeParams = DecodeParams()
     latency: LatencyParams = LatencyParams()
     ablation: AblationParams = AblationParams()
+    endovla: AblationParams = Field(
+        AblationParams(temporal_memory=False, persistent_memory=False, geometry_fusion=False),
+        description="the EndoVLA* baseline (train --model endovla): the same backbone, frames, instruction and "
+        "actions, without geometry fusion or memory",
+    )
     continuous: ContinuousParams = ContinuousParams()

@@ -13,7 +13,7 @@ import typer
 
 from pipeline.cli.app import PARAMS, app, fail
 from schemas.errors import EndoCausalError
-from schemas.vocab import PolicyName, TrialBackend
+from schemas.vocab import PolicyName, TrainedPolicy, TrialBackend
 
 PANEL = "Stages (one per DVC stage)"
 
@@ -270,10 +270,11 @@ def audit(
 @app.command("robot-trial", rich_help_panel=PANEL)
 def robot_trial(
     policy: PolicyName = typer.Option(
-        PolicyName.EXPERT, help="who drives: the rule-based expert, StenoVLA-3D, or a reference (forward, random)"
+        PolicyName.EXPERT,
+        help="who drives: the rule-based expert, StenoVLA-3D, the EndoVLA* baseline, or a reference (forward, random)",
     ),
     backend: TrialBackend = typer.Option(TrialBackend.SIM, help="the phantom simulator or the lab robot"),
-    checkpoint: Path = typer.Option(None, help="StenoVLA-3D checkpoint directory (--policy stenovla)"),
+    checkpoint: Path = typer.Option(None, help="the trained policy's checkpoint directory (stenovla, endovla)"),
     out: Path = typer.Option(None, help="logs and videos (sim: required; hardware: default runs/<policy>-<time>)"),
     metrics: Path = typer.Option(None, help="sim: DVC metrics JSON (required with --backend sim)"),
     open_loop: Path = typer.Option(None, help="sim: open-loop evaluation metrics (semantic, action) for Table I"),
@@ -282,17 +283,15 @@ def robot_trial(
 ) -> None:
     """Closed-loop trials: simulated (success by the five criteria) or one run on the lab robot."""
     from pipeline.config import load_params
-    from pipeline.stages.robot_trial import PolicySpec, hardware_run
+    from pipeline.stages.robot_trial import hardware_run, policy_spec
     from pipeline.stages.robot_trial import robot_trial as run_trials
 
-    if policy is PolicyName.STENOVLA and (checkpoint is None or not checkpoint.is_dir()):
-        fail(f"--policy stenovla needs --checkpoint DIR of a trained StenoVLA-3D model (got {checkpoint})")
     if policy is PolicyName.EXPERT and backend is TrialBackend.HARDWARE:
         fail("the expert policy reads the simulator's ground truth: use --backend sim")
     if open_loop is not None and not open_loop.is_file():
         fail(f"--open-loop {open_loop}: no such file")
-    spec = PolicySpec(policy, checkpoint)
     p = load_params(params)
+    spec = policy_spec(policy, checkpoint, p)
     if backend is TrialBackend.SIM:
         if out is None or metrics is None:
             fail("--backend sim needs --out DIR and --metrics FILE")
@@ -318,7 +317,7 @@ def robot_trial(
 @app.command("zero-shot", rich_help_panel=PANEL)
 def zero_shot(
     policy: PolicyName = typer.Option(PolicyName.STENOVLA, help="the policy, unchanged (the expert: trials only)"),
-    checkpoint: Path = typer.Option(None, help="StenoVLA-3D checkpoint directory (--policy stenovla)"),
+    checkpoint: Path = typer.Option(None, help="the trained policy's checkpoint directory (stenovla, endovla)"),
     root: Path = _path("the assembled dataset (its test split's recordings are re-simulated)", "--dataset"),
     out: Path = _path("per shift: open-loop report and trial logs; the shifts' image grid (replaced)"),
     table: Path = _path("the zero-shot table (Markdown)"),
@@ -328,12 +327,11 @@ def zero_shot(
     """Zero-shot domain shifts (texture, view, deformation, reflection): open loop on the test recordings
     re-simulated under each, and closed-loop trials under each (the paper's Table III)."""
     from pipeline.config import load_params
-    from pipeline.stages.robot_trial import PolicySpec
+    from pipeline.stages.robot_trial import policy_spec
     from pipeline.stages.zero_shot import zero_shot as run_zero_shot
 
-    if policy is PolicyName.STENOVLA and (checkpoint is None or not checkpoint.is_dir()):
-        fail(f"--policy stenovla needs --checkpoint DIR of a trained StenoVLA-3D model (got {checkpoint})")
-    result = run_zero_shot(PolicySpec(policy, checkpoint), root, out, table, metrics, load_params(params))
+    p = load_params(params)
+    result = run_zero_shot(policy_spec(policy, checkpoint, p), root, out, table, metrics, p)
     for shift, m in result["shifts"].items():
         cells = ", ".join(f"{k} {'--' if v is None else f'{v:.1f}'}" for k, v in m["row"].items())
         typer.echo(f"zero-shot {policy} {shift}: {cells}")
@@ -379,13 +377,18 @@ def train(
     frame_cache: Path = typer.Option(
         Path("build/frame-cache"), help="where the loader's frame cache is built once and reused (git-ignored)"
     ),
+    model: TrainedPolicy = typer.Option(
+        TrainedPolicy.STENOVLA, help="stenovla: the switches of train.ablation; endovla: the baseline's, train.endovla"
+    ),
     params: Path = PARAMS,
 ) -> None:
-    """Train StenoVLA-3D, stage 1 or 2 (SPEC §4 Training), on the training split."""
+    """Train StenoVLA-3D (or the EndoVLA* baseline), stage 1 or 2 (SPEC §4 Training), on the training split."""
     from pipeline.config import load_params
     from pipeline.stages.train import train as run_train
 
     p = load_params(params).train
+    if model is TrainedPolicy.ENDOVLA:
+        p = p.model_copy(update={"ablation": p.endovla})
     means = run_train(stage, data, out, metrics, p, pointmap=pointmap, init=init, frame_cache=frame_cache)
     losses = ", ".join(f"{name} {value:.4f}" for name, value in means.items())
     typer.echo(f"stage {stage}: last-epoch mean losses: {losses} -> {out}")

@@ -5,7 +5,7 @@ that policy's open-loop metrics when it has them, success on the ``seen`` phanto
 collection), its generalisation row (``generalisation``: success on the ``unseen`` phantoms), the
 failures by primary cause of each set, and the per-decision latency of the policy and of the
 geometry worker. ``trial_table`` is one policy's tables (the robot-trial stage's table.md),
-``results_table`` every policy beside the paper's reference row (reports/table_i.md).
+``results_table`` every policy beside the paper's rows (reports/table_i.md).
 """
 
 from __future__ import annotations
@@ -15,6 +15,10 @@ from typing import Any
 
 PAPER_ROW = {"semantic": 95.2, "action": 83.4, "esophag": 88.9, "colon": 77.8, "avg": 86.3}  # SPEC §5
 PAPER_LATENCY = "VLA 25.2 s, DA3 3.63 s per job (RTX A6000, KV cache off)"  # SPEC §5
+PAPER_BASELINES = (  # the paper's Table I baselines (physical robot, 36 trials per procedure) and their latency
+    ("EndoVLA*", {"semantic": 80.2, "action": 67.3, "esophag": 50.0, "colon": 55.6, "avg": 63.3}, "35.12 s"),
+    ("pi0.5", {"semantic": None, "action": 55.2, "esophag": 33.3, "colon": 22.2, "avg": 36.9}, "1.45 s"),
+)
 COLUMNS = ("semantic", "action", "esophag", "colon", "avg")
 HEADERS = ("Semantic", "Action", "Esophag.", "Colon.", "Avg.")
 _SUCCESS = ("esophag", "colon", "avg")
@@ -28,7 +32,10 @@ _FOOTNOTE = (
     "Generalisation: closed-loop success (%) on phantoms the sample never used (simulation only; the paper "
     "reports none)."
 )
-_PAPER_NOTE = " The paper's row is from its physical robot, for comparison only."
+_PAPER_NOTE = (
+    " The paper's rows are from its physical robot, for comparison only; endovla is its EndoVLA* "
+    "(the same backbone without geometry fusion or memory), continuous its pi0.5 treatment."
+)
 _OPEN_LOOP_NOTE = (
     " A row 'open loop only' is a policy without language (the continuous baseline, the paper's pi0.5 "
     "treatment): no trials, since it can neither name lesions nor report, which the trial criteria ask."
@@ -107,13 +114,14 @@ def trial_table(metrics: Mapping[str, Any]) -> str:
 def results_table(
     trial_metrics: Sequence[Mapping[str, Any]], open_loop: Sequence[tuple[str, Mapping[str, Any]]] = ()
 ) -> str:
-    """Table I (the paper's row, then one row per policy with its trial count and latency, then the
+    """Table I (the paper's rows, then one row per policy with its trial count and latency, then the
     policies scored open loop only, from their evaluation metrics) and the generalisation table (each
     policy with trials on the unseen phantoms), with the footnote saying which is which."""
     lines = [
         md_row(["Method", *HEADERS, "trials per procedure", "latency per decision"]),
         md_rule(8),
         md_row(["StenoVLA-3D (paper, physical robot)", *score_cells(PAPER_ROW), "36", PAPER_LATENCY]),
+        *(md_row([f"{name} (paper, physical robot)", *score_cells(row), "36", t]) for name, row, t in PAPER_BASELINES),
     ]
     for m in trial_metrics:
         cells = score_cells(m["table_i"])

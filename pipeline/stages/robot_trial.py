@@ -48,15 +48,36 @@ from pipeline.runtime.policy import BatchPolicy, Policy
 from pipeline.runtime.sim_backend import FrameTruth, SimActuator, SimCamera
 from schemas.atomic import atomic_path
 from schemas.records import Intrinsics
-from schemas.vocab import PolicyName
+from schemas.vocab import TRAINED_POLICIES, PolicyName
 
 
 @dataclass(frozen=True)
 class PolicySpec:
-    """Which policy drives the trials: the rule-based expert, a reference policy, or StenoVLA-3D from a checkpoint."""
+    """Which policy drives the trials: the rule-based expert, a reference policy, or a trained one
+    (StenoVLA-3D, the EndoVLA* baseline) from a checkpoint."""
 
     name: PolicyName
     checkpoint: Path | None = None
+
+
+def policy_spec(name: PolicyName, checkpoint: Path | None, params: Params) -> PolicySpec:
+    """The policy ``name`` checked against its checkpoint: a trained policy needs the checkpoint's
+    directory, and the EndoVLA* baseline's must have been trained with ``train.endovla``'s
+    switches (no geometry fusion, no memory), so a StenoVLA-3D checkpoint is not scored as it."""
+    if name not in TRAINED_POLICIES:
+        return PolicySpec(name, checkpoint)
+    if checkpoint is None or not checkpoint.is_dir():
+        raise TrialError(f"--policy {name} needs --checkpoint DIR of a trained checkpoint (got {checkpoint})")
+    if name is PolicyName.ENDOVLA:
+        from training.checkpoint import read_spec  # torch and transformers only for a trained policy
+
+        trained = read_spec(checkpoint).ablation
+        if trained != params.train.endovla:
+            raise TrialError(
+                f"{checkpoint}: trained with the switches {trained.model_dump()}, not the EndoVLA* baseline's "
+                f"train.endovla {params.train.endovla.model_dump()}"
+            )
+    return PolicySpec(name, checkpoint)
 
 
 class TrialVideo:
@@ -102,7 +123,7 @@ def load_policy(spec: PolicySpec, camera: SimCamera | None, params: Params, tria
 
         return RandomPolicy(params, trial_id)
     if spec.checkpoint is None:
-        raise TrialError("--policy stenovla needs --checkpoint DIR (a trained StenoVLA-3D checkpoint)")
+        raise TrialError(f"--policy {spec.name} needs --checkpoint DIR (a trained checkpoint)")
     return _stenovla(spec.checkpoint, params)
 
 
@@ -243,7 +264,7 @@ def trial_groups(trials: list[TrialSpec], policy: PolicySpec, params: Params) ->
     """The trials in the groups that run in lockstep: StenoVLA-3D's in groups of at most
     ``robot_trial.lockstep`` spread evenly over the executor's workers; a rule-based
     policy's one by one (nothing to batch)."""
-    if policy.name is not PolicyName.STENOVLA:
+    if policy.name not in TRAINED_POLICIES:
         return [[trial] for trial in trials]
     size = min(params.robot_trial.lockstep, -(-len(trials) // max(1, params.executor.workers)))
     return [trials[i : i + size] for i in range(0, len(trials), max(1, size))]
