@@ -62,7 +62,7 @@ def _assert_trained(project: Path) -> None:
     endovla = load_params(project / "params.yaml").train.endovla
     assert read_spec(project / "models/endovla_stage2").ablation == endovla and not endovla.geometry_fusion
     table = (project / "reports/table_i.md").read_text()
-    assert "| stenovla, scratch recipe (simulated phantom) |" in table
+    assert "| stenovla, scratch recipe, photometric point maps (simulated phantom) |" in table
     assert "| endovla, scratch recipe (simulated phantom) |" in table
     pretrain = json.loads((project / "metrics/pretrain_pointmap/metrics.json").read_text())
     assert "reconstruction_l1" in pretrain["pretrain"]

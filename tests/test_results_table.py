@@ -26,7 +26,7 @@ def _metrics(policy: str, semantic: float | None, esophag: float, colon: float, 
 def test_rows_follow_the_paper_rows_in_the_given_order(tmp_path):
     paths = []
     policies = (
-        _metrics("stenovla3d", 10.0, 50.0, 0.0) | {"recipe": "scratch"},
+        _metrics("stenovla3d", 10.0, 50.0, 0.0) | {"recipe": "scratch", "point_maps": "photometric"},
         _metrics("expert", None, 100.0, 100.0, unseen=50.0),
         _metrics("forward", None, 0.0, 0.0),
         _metrics("random", None, 0.0, 0.0, unseen=None),
@@ -40,7 +40,8 @@ def test_rows_follow_the_paper_rows_in_the_given_order(tmp_path):
     assert lines[0].startswith("| Method | Semantic | Action | Esophag. | Colon. | Avg. |")
     assert f"| {PAPER_ROW['semantic']:.1f} | {PAPER_ROW['action']:.1f} |" in lines[2]
     stenovla = (
-        "| stenovla3d, scratch recipe (simulated phantom) | 10.0 | 10.0 | 50.0 | 0.0 | 17.5 | 2 | decision 0.500 s"
+        "| stenovla3d, scratch recipe, photometric point maps (simulated phantom) | 10.0 | 10.0 | 50.0 | 0.0 | 17.5 "
+        "| 2 | decision 0.500 s"
     )
     assert lines[3] == "| EndoVLA* (paper, physical robot) | 80.2 | 67.3 | 50.0 | 55.6 | 63.3 | 36 | 35.12 s |"
     assert lines[4] == "| pi0.5 (paper, physical robot) | -- | 55.2 | 33.3 | 22.2 | 36.9 | 36 | 1.45 s |"

@@ -54,9 +54,15 @@ def score_cells(row: Mapping[str, float | None], columns: Sequence[str] = COLUMN
 
 
 def _method(metrics: Mapping[str, Any]) -> str:
-    """The policy, with the recipe that trained it (``train.recipe``) where it was trained."""
-    recipe = metrics.get("recipe")
-    return f"{metrics['policy']}, {recipe} recipe" if recipe else metrics["policy"]
+    """The policy, with the recipe that trained it (``train.recipe``) and the point-map backend of its
+    geometry (``pointmaps.backend``) where it has them: a row per backend, as the paper's Steno-DAC
+    and Steno-VGGT rows."""
+    parts = [metrics["policy"]]
+    if metrics.get("recipe"):
+        parts.append(f"{metrics['recipe']} recipe")
+    if metrics.get("point_maps"):
+        parts.append(f"{metrics['point_maps']} point maps")
+    return ", ".join(parts)
 
 
 def md_row(cells: Sequence[str]) -> str:

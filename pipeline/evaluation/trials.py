@@ -269,11 +269,15 @@ def _set_metrics(trials: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def trial_metrics(
-    policy: PolicyName, trials: list[dict[str, Any]], open_loop: dict[str, Any] | None, recipe: str | None = None
+    policy: PolicyName,
+    trials: list[dict[str, Any]],
+    open_loop: dict[str, Any] | None,
+    recipe: str | None = None,
+    point_maps: str | None = None,
 ) -> dict[str, Any]:
     """Per set (seen, unseen): success per procedure (%) and failures by primary cause; the Table I row
     (open-loop scores and the seen success), the generalisation row (unseen success), latency; and
-    the training recipe of a trained policy."""
+    the training recipe and point-map backend of a trained policy."""
     sets = {s.value: _set_metrics([t for t in trials if t["set"] == s.value]) for s in TrialSet}
     seen, unseen = sets[TrialSet.SEEN.value]["success"], sets[TrialSet.UNSEEN.value]["success"]
     row: dict[str, float | None] = {
@@ -289,6 +293,7 @@ def trial_metrics(
     return {
         "policy": policy.value,
         "recipe": recipe,
+        "point_maps": point_maps,
         **sets,
         "table_i": row | {"avg": row_average(row)},
         "generalisation": generalisation | {"avg": row_average(generalisation)},

@@ -289,6 +289,17 @@ def recipe(policy: PolicySpec) -> str | None:
     return read_spec(policy.checkpoint).recipe
 
 
+def point_maps(policy: PolicySpec, params: Params) -> str | None:
+    """The point-map backend a trained policy's geometry comes from (``pointmaps.backend``: its
+    training clips and the trials' geometry worker; Table I names it, as the paper's Steno-DAC and
+    Steno-VGGT rows name their depth models); None for a policy that uses no geometry."""
+    if policy.checkpoint is None:
+        return None
+    from training.checkpoint import read_spec
+
+    return params.pointmaps.backend if read_spec(policy.checkpoint).ablation.geometry_fusion else None
+
+
 def robot_trial(
     policy: PolicySpec, out_dir: Path, metrics_path: Path, params: Params, open_loop: Path | None = None
 ) -> dict[str, Any]:
@@ -297,7 +308,7 @@ def robot_trial(
     with atomic_path(out_dir) as tmp:
         tmp.mkdir(parents=True)
         trials = run_sim_trials(trial_specs(params), policy, params, tmp)
-        metrics = trial_metrics(policy.name, trials, loop_metrics, recipe(policy))
+        metrics = trial_metrics(policy.name, trials, loop_metrics, recipe(policy), point_maps(policy, params))
         (tmp / "table.md").write_text(trial_table(metrics))
     metrics_path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(metrics_path) as tmp:
