@@ -92,6 +92,9 @@ def test_the_labels_score_full_marks_and_the_loop_is_causal(built):
     forward = 100 * sum(d.motion_action is MotionAction.FORWARD for d in steps) / len(steps)
     assert metrics["baselines"]["always_forward_action"] == pytest.approx(forward, abs=0.01)
     assert 0 < metrics["baselines"]["majority_navigation_state"] <= 100
+    assert metrics["report"] == 100.0 and metrics["report_per_class"] == {c.value: 100.0 for c in LesionClass}
+    majority = metrics["baselines"]["majority_report_per_class"]
+    assert set(majority) == {c.value for c in LesionClass} and all(50 <= v <= 100 for v in majority.values())
 
 
 def test_wrong_actions_and_garbage_are_counted_wrong(built, tmp_path):

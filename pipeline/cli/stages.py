@@ -454,6 +454,16 @@ def _echo_scores(name: str, scores: dict, split: str, metrics: Path) -> None:
         f"decisions): semantic {semantic}, action {scores['action']:.1f} %, "
         f"report {scores['report']:.1f} % -> {metrics}"
     )
+    base = scores["baselines"]
+    per_class = ", ".join(
+        f"{c} {v:.0f} % (majority {base['majority_report_per_class'][c]:.0f})"
+        for c, v in scores["report_per_class"].items()
+    )
+    typer.echo(
+        f"  against answers that ignore the input: action {scores['action']:.1f} vs always-forward "
+        f"{base['always_forward_action']:.1f} %, navigation state {scores['navigation_state']:.1f} vs majority "
+        f"{base['majority_navigation_state']:.1f} %; report per class {per_class}"
+    )
     if "frame_reading" in scores:
         reading = scores["frame_reading"]
         typer.echo(

@@ -3,9 +3,11 @@
 Semantic = exact match after removing whitespace over the strings of the reasoning field and
 the per-step opening shape (one each per decision) and the episode report (one per episode);
 Action = exact match of ``motion_action``. Also accuracy, the navigation-state accuracy per
-annotated state, the action confusion matrix and the per-decision latency; and, so a reader
-sees what the policy adds, the baselines on the same decisions: the Action of an answer that
-is always ``forward`` and the navigation-state accuracy of always the majority state.
+annotated state, the report's accuracy per lesion class (presence, one per episode), the
+action confusion matrix and the per-decision latency; and, so a reader sees what the policy
+adds, the baselines on the same decisions: the Action of an answer that is always
+``forward``, the navigation-state accuracy of always the majority state, and per lesion
+class the report accuracy of always the majority presence (chance for the report heads).
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import numpy as np
 
 from pipeline.evaluation.open_loop import OpenLoopEpisode
 from pipeline.rules.output_format import normalised
-from schemas.vocab import MotionAction, NavigationState
+from schemas.vocab import LesionClass, MotionAction, NavigationState
 
 
 def _matches(found: str | None, expected: str) -> bool:
@@ -43,6 +45,13 @@ def scores(results: Sequence[OpenLoopEpisode], reasoning_trained: bool = True) -
         s.target.navigation_state for s in steps if s.parsed.navigation_state is s.target.navigation_state
     )
     semantic = reasoning + shape + report if reasoning_trained else []
+    presence = {  # per lesion class: (predicted, target) presence of each episode's report
+        c.value: (
+            [getattr(e.predicted_report, c.value) for e in results],
+            [getattr(e.target_report, c.value) for e in results],
+        )
+        for c in LesionClass
+    }
 
     def percent(hits: Sequence[bool]) -> float:
         return round(100 * sum(hits) / len(hits), 2) if hits else 0.0
@@ -53,6 +62,7 @@ def scores(results: Sequence[OpenLoopEpisode], reasoning_trained: bool = True) -
         "reasoning": percent(reasoning) if reasoning_trained else None,
         "opening_shape": percent(shape),
         "report": percent(report),
+        "report_per_class": {name: percent([p is t for p, t in zip(*pair)]) for name, pair in presence.items()},
         "navigation_state": percent([s.parsed.navigation_state is s.target.navigation_state for s in steps]),
         "valid_output": percent([s.parsed.valid for s in steps]),
         "per_navigation_state": {
@@ -65,6 +75,10 @@ def scores(results: Sequence[OpenLoopEpisode], reasoning_trained: bool = True) -
             "majority_navigation_state": percent(
                 [s.target.navigation_state is state_total.most_common(1)[0][0] for s in steps]
             ),
+            "majority_report_per_class": {
+                name: percent([t is Counter(target).most_common(1)[0][0] for t in target])
+                for name, (_, target) in presence.items()
+            },
         },
         "latency_s": {
             "mean": round(float(np.mean([s.latency_s for s in steps])), 4),
