@@ -1563,8 +1563,8 @@ stages:
           cache: false
 
   results:
-    desc: Table I of every policy (Semantic, Action, Esophag., Colon., Avg.) beside the paper's row, with per-decision latency, and each policy's success on unseen phantoms (generalisation)
-    cmd: endocausal results metrics/robot_trial_stenovla.json metrics/robot_trial_endovla.json metrics/robot_trial_expert.json metrics/robot_trial_forward.json metrics/robot_trial_random.json --open-loop continuous=metrics/evaluate_continuous.json --out reports/table_i.md
+    desc: Table I of every policy (Semantic, Action, Esophag., Colon., Avg.) beside the paper's rows, with per-decision latency, and each policy's success on unseen phantoms (generalisation); the ablation table of the settings this repro trained (the full model, EndoVLA*)
+    cmd: endocausal results metrics/robot_trial_stenovla.json metrics/robot_trial_endovla.json metrics/robot_trial_expert.json metrics/robot_trial_forward.json metrics/robot_trial_random.json --open-loop continuous=metrics/evaluate_continuous.json --out reports/table_i.md --ablation-out reports/table_ablation.md
     deps:
       - metrics/evaluate_continuous.json
       - metrics/robot_trial_stenovla.json
@@ -1583,6 +1583,8 @@ stages:
       - schemas/vocab.py
     outs:
       - reports/table_i.md:
+          cache: false
+      - reports/table_ablation.md:
           cache: false
 
 # Plots of files inside stage output directories (DVC forbids declaring them as outputs again).

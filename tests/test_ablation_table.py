@@ -78,3 +78,24 @@ def test_the_command_writes_the_table_and_names_a_bad_listing(tmp_path):
     done = CliRunner().invoke(app, ["results-ablation", "--exp-show", str(bad), "--out", str(out)])
     assert done.exit_code == 1 and "bad.json" in done.output
     assert out.read_text() == ablation_table(_experiments()), "nothing overwritten"
+
+
+def test_the_endovla_baseline_of_a_run_is_its_row_with_three_switches_off():
+    experiments = _experiments()
+    master = experiments[1]["data"]
+    master["params"]["params.yaml"]["data"]["train"]["endovla"] = {
+        "reasoning": True,
+        "temporal_memory": False,
+        "persistent_memory": False,
+        "geometry_fusion": False,
+    }
+    row = {"semantic": 70.0, "action": 60.0, "esophag": 10.0, "colon": 20.0, "avg": 40.0}
+    master["metrics"]["metrics/robot_trial_endovla.json"] = {"data": {"policy": "endovla", "table_i": row}}
+    runs = ablation_runs(experiments)
+    assert runs[("persistent_memory", "temporal_memory", "geometry_fusion")].row == row
+    assert runs[()].name == "master", "the full model's row is still its StenoVLA-3D metrics"
+    table = ablation_table(experiments)
+    assert (
+        "| w/o persistent memory + temporal memory + geometry fusion | 70.0 | 60.0 | 10.0 | 20.0 | 40.0 | master |"
+        in table
+    )

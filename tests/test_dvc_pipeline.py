@@ -64,6 +64,11 @@ def _assert_trained(project: Path) -> None:
     table = (project / "reports/table_i.md").read_text()
     assert "| stenovla, scratch recipe, photometric point maps (simulated phantom) |" in table
     assert "| endovla, scratch recipe (simulated phantom) |" in table
+    ablation = (project / "reports/table_ablation.md").read_text()
+    assert re.search(r"^\| StenoVLA-3D \|.* \| stenovla \|$", ablation, re.M), "the full model's row"
+    assert re.search(
+        r"^\| w/o persistent memory \+ temporal memory \+ geometry fusion \|.* \| endovla \|$", ablation, re.M
+    )
     pretrain = json.loads((project / "metrics/pretrain_pointmap/metrics.json").read_text())
     assert "reconstruction_l1" in pretrain["pretrain"]
     bench = run(["endocausal", "bench", "policy", "--params", "params.yaml", "--checkpoint", "models/stage2"], project)

@@ -77,3 +77,29 @@ def test_a_policy_scored_open_loop_only_gets_a_row_without_trials(tmp_path):
     assert "can neither name lesions nor report" in table
     with pytest.raises(ValueError, match="gone.json: cannot read open-loop metrics"):
         write_results([trials], tmp_path / "t.md", {"continuous": tmp_path / "gone.json"})
+
+
+def test_the_results_stage_writes_the_ablation_rows_it_trained(tmp_path):
+    full = {"reasoning": True, "temporal_memory": True, "persistent_memory": True, "geometry_fusion": True}
+    endovla = full | {"temporal_memory": False, "persistent_memory": False, "geometry_fusion": False}
+    paths = []
+    for m in (
+        _metrics("stenovla", 30.0, 50.0, 0.0) | {"recipe": "scratch", "ablation": full},
+        _metrics("endovla", 20.0, 0.0, 0.0) | {"recipe": "scratch", "ablation": endovla},
+        _metrics("expert", None, 100.0, 100.0),
+    ):
+        paths.append(tmp_path / f"{m['policy']}.json")
+        paths[-1].write_text(json.dumps(m))
+    write_results(paths, tmp_path / "table_i.md", ablation_out=tmp_path / "table_ablation.md")
+    table = (tmp_path / "table_ablation.md").read_text()
+    ours = table.split("\n\n")[0].splitlines()[2:]
+    assert ours[4] == "| StenoVLA-3D | 30.0 | 30.0 | 50.0 | 0.0 | 27.5 | stenovla |"
+    assert (
+        ours[5]
+        == "| w/o persistent memory + temporal memory + geometry fusion | 20.0 | 20.0 | 0.0 | 0.0 | 10.0 | endovla |"
+    )
+    assert (
+        ours[0].startswith("| w/o reasoning | not run |")
+        and "`dvc exp run -S train.ablation.reasoning=false`" in ours[0]
+    )
+    assert "expert" not in table and "this `dvc repro` trained" in table

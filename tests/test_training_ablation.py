@@ -13,7 +13,7 @@ from pipeline.config import load_params
 from pipeline.evaluation.trials import TrialError
 from pipeline.rules.output_format import parse_output
 from pipeline.runtime.policy import Observation
-from pipeline.stages.robot_trial import point_maps, policy_spec
+from pipeline.stages.robot_trial import policy_spec, training_notes
 from schemas.vocab import OpeningShape, PolicyName, ReconstructionState
 from tests.tiny_vla import INSTRUCTION, build_tiny_vla, episode_chunks, synthetic_episode, tiny_params
 from training.checkpoint import read_spec, save_checkpoint
@@ -184,5 +184,8 @@ def test_the_endovla_baseline_is_the_model_without_geometry_or_memory(full, tmp_
     with pytest.raises(TrialError, match="--policy endovla needs --checkpoint"):
         policy_spec(PolicyName.ENDOVLA, tmp_path / "missing", params)
     assert policy_spec(PolicyName.STENOVLA, stenovla, params).checkpoint == stenovla
-    assert point_maps(policy_spec(PolicyName.STENOVLA, stenovla, params), params) == params.pointmaps.backend
-    assert point_maps(policy_spec(PolicyName.ENDOVLA, endovla, params), params) is None, "it uses no geometry"
+    full_notes = training_notes(policy_spec(PolicyName.STENOVLA, stenovla, params), params)
+    assert full_notes["point_maps"] == params.pointmaps.backend
+    assert full_notes["ablation"] == full.spec.ablation.model_dump()
+    notes = training_notes(policy_spec(PolicyName.ENDOVLA, endovla, params), params)
+    assert notes == {"recipe": model.spec.recipe, "ablation": switches.model_dump(), "point_maps": None}, "no geometry"

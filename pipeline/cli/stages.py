@@ -479,8 +479,9 @@ def results(
     open_loop: list[str] = typer.Option(
         [], "--open-loop", help="NAME=metrics/evaluate_<policy>.json: a policy scored open loop only (repeatable)"
     ),
+    ablation_out: Path = typer.Option(None, help="also the ablation table of the trained policies' settings"),
 ) -> None:
-    """Table I (Semantic, Action, Esophag., Colon., Avg.) of every policy, beside the paper's row."""
+    """Table I (Semantic, Action, Esophag., Colon., Avg.) of every policy, beside the paper's rows."""
     from pipeline.stages.results import write_results
 
     named = {}
@@ -489,4 +490,4 @@ def results(
         if not sep or not name or not path:
             fail(f"--open-loop {item!r}: expected NAME=PATH")
         named[name] = Path(path)
-    typer.echo(write_results(metrics, out, named), nl=False)
+    typer.echo(write_results(metrics, out, named, ablation_out), nl=False)

@@ -139,7 +139,10 @@ def dvc_deps(
 @app.command("results-ablation", rich_help_panel=PANEL)
 def results_ablation(
     exp_show: Path = typer.Option(None, help="what `dvc exp show --json` printed (default: run it here)"),
-    out: Path = typer.Option(Path("reports/table_ablation.md"), help="the Markdown table"),
+    out: Path = typer.Option(
+        Path("reports/table_ablation_experiments.md"),
+        help="the Markdown table (reports/table_ablation.md is the results stage's: the rows dvc repro ran)",
+    ),
 ) -> None:
     """The ablation table (one row per train.ablation setting) from the DVC experiments, beside the paper's rows.
 

@@ -1,12 +1,15 @@
-"""The paper's ablation table from DVC experiments: one row per ``train.ablation`` setting.
+"""The paper's ablation table: one row per setting of the four ``train.ablation`` switches.
 
-Input is what ``dvc exp show --json`` prints (DVC 3): a list of baseline revisions (the
-workspace first), each with its experiments. Every revision and experiment whose
-``params.yaml`` has ``train.ablation`` and whose metrics include
+Two sources. ``ablation_runs`` reads what ``dvc exp show --json`` prints (DVC 3): a list of
+baseline revisions (the workspace first), each with its experiments. Every revision and
+experiment whose ``params.yaml`` has ``train.ablation`` and whose metrics include
 ``metrics/robot_trial_stenovla.json`` (its ``table_i`` row: Semantic and Action open loop, the
-seen-phantom success) is a run; for each setting of the four switches the newest run counts
+seen-phantom success) is a run, and so is its ``metrics/robot_trial_endovla.json`` (the
+EndoVLA* baseline: the switches of ``train.endovla``); for each setting the newest run counts
 (the workspace, which has no timestamp, only when nothing committed has that setting). DVC
 leaves a metric whose value is null out of its JSON, so a missing score reads as ``--``.
+``dag_runs`` takes the robot-trial metrics of one ``dvc repro`` (each records its checkpoint's
+switches): the rows the DAG itself ran.
 
 Rows come in the paper's order (w/o reasoning, persistent memory, temporal memory, geometry
 fusion, then the full model), a setting with several switches off after them; a single-switch
@@ -23,6 +26,7 @@ from pipeline.evaluation.table_i import COLUMNS, HEADERS, PAPER_ROW, md_row, md_
 
 SWITCHES = ("reasoning", "persistent_memory", "temporal_memory", "geometry_fusion")  # the paper's row order
 METRICS = "metrics/robot_trial_stenovla.json"
+SOURCES = {METRICS: "ablation", "metrics/robot_trial_endovla.json": "endovla"}  # metrics file: its train.<switches>
 PAPER_ROWS = {  # the paper's ablation table (physical robot, 36 trials per procedure)
     "reasoning": {"semantic": None, "action": 56.5, "esophag": 47.2, "colon": 41.7, "avg": 48.5},
     "persistent_memory": {"semantic": 88.0, "action": 79.2, "esophag": 0.0, "colon": 0.0, "avg": 41.8},
@@ -42,19 +46,34 @@ class AblationRun:
     row: dict[str, float | None]
 
 
+def _run(name: str, timestamp: str | None, switches: Mapping[str, bool], metrics: Mapping[str, Any]) -> AblationRun:
+    off = tuple(s for s in SWITCHES if not switches.get(s, True))
+    return AblationRun(name, timestamp, off, {c: metrics["table_i"].get(c) for c in COLUMNS})
+
+
 def _runs(exp_show: Sequence[Mapping[str, Any]]) -> Iterator[AblationRun]:
     for baseline in exp_show:
         entries = [baseline] + [rev for group in baseline.get("experiments") or [] for rev in group["revs"]]
         for entry in entries:
             data = entry.get("data") or {}
-            ablation = (data.get("params") or {}).get("params.yaml", {}).get("data", {}).get("train", {})
-            ablation = ablation.get("ablation")
-            metrics = (data.get("metrics") or {}).get(METRICS, {}).get("data")
-            if ablation is None or not metrics or "table_i" not in metrics:
-                continue
-            off = tuple(s for s in SWITCHES if not ablation.get(s, True))
-            row = {c: metrics["table_i"].get(c) for c in COLUMNS}
-            yield AblationRun(entry.get("name") or entry["rev"][:7], data.get("timestamp"), off, row)
+            train = (data.get("params") or {}).get("params.yaml", {}).get("data", {}).get("train", {})
+            for path, key in SOURCES.items():
+                metrics = (data.get("metrics") or {}).get(path, {}).get("data")
+                switches = (metrics or {}).get("ablation") or train.get(key)
+                if switches is None or not metrics or "table_i" not in metrics:
+                    continue
+                yield _run(entry.get("name") or entry["rev"][:7], data.get("timestamp"), switches, metrics)
+
+
+def dag_runs(trial_metrics: Sequence[Mapping[str, Any]]) -> dict[tuple[str, ...], AblationRun]:
+    """The ablation rows of one ``dvc repro``: each trained policy's robot-trial metrics by the
+    switches its checkpoint was trained with (the first of a setting counts), named by the policy."""
+    runs: dict[tuple[str, ...], AblationRun] = {}
+    for metrics in trial_metrics:
+        if metrics.get("ablation") is not None:
+            run = _run(metrics["policy"], None, metrics["ablation"], metrics)
+            runs.setdefault(run.off, run)
+    return runs
 
 
 def ablation_runs(exp_show: Sequence[Mapping[str, Any]]) -> dict[tuple[str, ...], AblationRun]:
@@ -72,8 +91,14 @@ def _label(off: tuple[str, ...]) -> str:
 
 
 def ablation_table(exp_show: Sequence[Mapping[str, Any]]) -> str:
-    """Markdown: this project's ablation rows (with the run each came from), then the paper's."""
-    runs = ablation_runs(exp_show)
+    """Markdown from the DVC experiments: their ablation rows (each with the run it came from), then the paper's."""
+    note = "each a DVC experiment (the newest run of each setting)"
+    return runs_table(ablation_runs(exp_show), note)
+
+
+def runs_table(runs: Mapping[tuple[str, ...], AblationRun], source: str) -> str:
+    """Markdown: ``runs``' rows in the paper's order (each with the run it came from; a single switch no
+    run has, with the command that makes it), then the paper's rows; ``source`` says where the runs are from."""
     order = [(s,) for s in SWITCHES] + [()]
     order += sorted((off for off in runs if len(off) > 1), key=lambda off: [SWITCHES.index(s) for s in off])
     lines = [md_row(["Method", *HEADERS, "run"]), md_rule(len(HEADERS) + 2)]
@@ -88,8 +113,8 @@ def ablation_table(exp_show: Sequence[Mapping[str, Any]]) -> str:
     for switch, row in PAPER_ROWS.items():
         lines.append(md_row([_label((switch,) if switch else ()), *score_cells(row)]))
     note = (
-        "Ablations of StenoVLA-3D (`train.ablation`), each a DVC experiment: Semantic and Action open loop on "
+        f"Ablations of StenoVLA-3D (`train.ablation`), {source}: Semantic and Action open loop on "
         "the test episodes, Esophag. and Colon. closed-loop success (%) on the collection phantoms "
-        f"({METRICS}: table_i); the newest run of each setting. The paper's rows are from its physical robot."
+        "(metrics/robot_trial_<policy>.json: table_i). The paper's rows are from its physical robot."
     )
     return "\n".join(lines) + "\n\n" + note + "\n"

@@ -36,6 +36,7 @@ criteria: ``detection`` (a lesion not named, the stenosis not identified), ``rea
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from enum import StrEnum
 from typing import Any
@@ -272,12 +273,11 @@ def trial_metrics(
     policy: PolicyName,
     trials: list[dict[str, Any]],
     open_loop: dict[str, Any] | None,
-    recipe: str | None = None,
-    point_maps: str | None = None,
+    training: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Per set (seen, unseen): success per procedure (%) and failures by primary cause; the Table I row
     (open-loop scores and the seen success), the generalisation row (unseen success), latency; and
-    the training recipe and point-map backend of a trained policy."""
+    what ``training`` says of a trained policy (recipe, ablation switches, point-map backend)."""
     sets = {s.value: _set_metrics([t for t in trials if t["set"] == s.value]) for s in TrialSet}
     seen, unseen = sets[TrialSet.SEEN.value]["success"], sets[TrialSet.UNSEEN.value]["success"]
     row: dict[str, float | None] = {
@@ -292,8 +292,10 @@ def trial_metrics(
     }
     return {
         "policy": policy.value,
-        "recipe": recipe,
-        "point_maps": point_maps,
+        "recipe": None,
+        "ablation": None,
+        "point_maps": None,
+        **(training or {}),
         **sets,
         "table_i": row | {"avg": row_average(row)},
         "generalisation": generalisation | {"avg": row_average(generalisation)},

@@ -2,8 +2,9 @@
 
 Table I: one row per policy (Semantic, Action, Esophag., Colon., Avg.) from each
 ``metrics/robot_trial_<policy>.json``, beside the paper's reference row
-(``pipeline.evaluation.table_i``). The ablation table: one row per ``train.ablation`` setting
-from the DVC experiments (``dvc exp show --json``; ``pipeline.evaluation.ablation_table``).
+(``pipeline.evaluation.table_i``). The ablation table: one row per ``train.ablation`` setting,
+of the trained policies one ``dvc repro`` ran, or from the DVC experiments (``dvc exp show
+--json``; ``pipeline.evaluation.ablation_table``).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from pipeline.evaluation.ablation_table import ablation_table
+from pipeline.evaluation.ablation_table import ablation_table, dag_runs, runs_table
 from pipeline.evaluation.table_i import results_table
 from schemas.atomic import atomic_path
 from schemas.errors import EndoCausalError
@@ -30,16 +31,32 @@ def _read(path: Path, what: str) -> dict[str, Any]:
         raise ResultsError(f"{path}: cannot read {what}: {exc}") from exc
 
 
-def write_results(metrics_paths: Sequence[Path], out: Path, open_loop: Mapping[str, Path] | None = None) -> str:
+def write_results(
+    metrics_paths: Sequence[Path],
+    out: Path,
+    open_loop: Mapping[str, Path] | None = None,
+    ablation_out: Path | None = None,
+) -> str:
     """Read each policy's robot-trial metrics (and the evaluation metrics of the policies scored open
-    loop only, by name) and write the table to ``out``; returns it."""
+    loop only, by name) and write the table to ``out``; returns it. With ``ablation_out``, also the
+    ablation table of the trained policies among them (the rows this run made)."""
     metrics = [_read(path, "robot-trial metrics") for path in metrics_paths]
     evaluated = [(name, _read(path, "open-loop metrics")) for name, path in (open_loop or {}).items()]
     table = results_table(metrics, evaluated)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(out) as tmp:
-        tmp.write_text(table)
+    if ablation_out is not None:
+        source = (
+            "the settings this `dvc repro` trained (stenovla: train.ablation; endovla: train.endovla); "
+            "the other rows are DVC experiments, gathered by `endocausal results-ablation`"
+        )
+        _write(ablation_out, runs_table(dag_runs(metrics), source))
+    _write(out, table)
     return table
+
+
+def _write(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
 
 
 def write_ablation_table(exp_show: str, source: str, out: Path) -> str:
@@ -52,7 +69,5 @@ def write_ablation_table(exp_show: str, source: str, out: Path) -> str:
     if not isinstance(experiments, list):
         raise ResultsError(f"{source}: expected the list dvc exp show --json prints, got {type(experiments).__name__}")
     table = ablation_table(experiments)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_path(out) as tmp:
-        tmp.write_text(table)
+    _write(out, table)
     return table

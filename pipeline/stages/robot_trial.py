@@ -280,24 +280,22 @@ def run_sim_trials(
     return [t for group in map_episodes(run, groups, params.executor, desc=desc) for t in group]
 
 
-def recipe(policy: PolicySpec) -> str | None:
-    """The training recipe of a checkpoint's policy (Table I names it), None for the rule-based ones."""
+def training_notes(policy: PolicySpec, params: Params) -> dict[str, Any]:
+    """What Table I and the ablation table name a trained policy by: the recipe that trained it
+    (``train.recipe``), its ablation switches, and the point-map backend its geometry comes from
+    (``pointmaps.backend``: its training clips and the trials' geometry worker, as the paper's
+    Steno-DAC and Steno-VGGT rows name their depth models; None without geometry fusion). All
+    None for a rule-based policy."""
     if policy.checkpoint is None:
-        return None
+        return {"recipe": None, "ablation": None, "point_maps": None}
     from training.checkpoint import read_spec  # torch and transformers only for a trained policy
 
-    return read_spec(policy.checkpoint).recipe
-
-
-def point_maps(policy: PolicySpec, params: Params) -> str | None:
-    """The point-map backend a trained policy's geometry comes from (``pointmaps.backend``: its
-    training clips and the trials' geometry worker; Table I names it, as the paper's Steno-DAC and
-    Steno-VGGT rows name their depth models); None for a policy that uses no geometry."""
-    if policy.checkpoint is None:
-        return None
-    from training.checkpoint import read_spec
-
-    return params.pointmaps.backend if read_spec(policy.checkpoint).ablation.geometry_fusion else None
+    spec = read_spec(policy.checkpoint)
+    return {
+        "recipe": spec.recipe,
+        "ablation": spec.ablation.model_dump(),
+        "point_maps": params.pointmaps.backend if spec.ablation.geometry_fusion else None,
+    }
 
 
 def robot_trial(
@@ -308,7 +306,7 @@ def robot_trial(
     with atomic_path(out_dir) as tmp:
         tmp.mkdir(parents=True)
         trials = run_sim_trials(trial_specs(params), policy, params, tmp)
-        metrics = trial_metrics(policy.name, trials, loop_metrics, recipe(policy), point_maps(policy, params))
+        metrics = trial_metrics(policy.name, trials, loop_metrics, training_notes(policy, params))
         (tmp / "table.md").write_text(trial_table(metrics))
     metrics_path.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(metrics_path) as tmp:

@@ -38,7 +38,7 @@ from pipeline.phantom.shifts import shifted_params
 from pipeline.runtime.policy import Policy
 from pipeline.stages.dataset_chain import simulated_dataset
 from pipeline.stages.evaluate import evaluate, write_evaluation
-from pipeline.stages.robot_trial import PolicySpec, load_policy, recipe, run_sim_trials
+from pipeline.stages.robot_trial import PolicySpec, load_policy, run_sim_trials, training_notes
 from schemas.atomic import atomic_path
 from schemas.split import SplitAssignment
 from schemas.tables import read_records
@@ -93,7 +93,8 @@ def zero_shot(
     specs = shifted_recordings(dataset, params)
     open_loop_policy = _open_loop_policy(policy, params)
     trials = seen_trials(_trials_params(params))
-    metrics: dict[str, Any] = {"policy": policy.name.value, "recipe": recipe(policy), "shifts": {}}
+    recipe = training_notes(policy, params)["recipe"]
+    metrics: dict[str, Any] = {"policy": policy.name.value, "recipe": recipe, "shifts": {}}
     with atomic_path(out_dir) as tmp:
         tmp.mkdir(parents=True)
         for shift in params.zero_shot.shifts:
