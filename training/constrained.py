@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from functools import cache
 
+import numpy as np
 import torch
 from lmformatenforcer import RegexParser, TokenEnforcer
 from lmformatenforcer.tokenenforcer import TokenEnforcerTokenizerData
@@ -50,6 +51,7 @@ class SixFieldConstraint(LogitsProcessor):
         self.enforcer = TokenEnforcer(data, format_parser())
         self.start: int | None = None
         self.forced: dict[int, list[int]] = {}
+        self.costs: dict[str, int] = {}  # completion -> its tokens: rows in one field share completions
         shortest = self._cost("")
         if shortest > max_new_tokens:
             raise TrainingError(
@@ -62,7 +64,9 @@ class SixFieldConstraint(LogitsProcessor):
         completion = shortest_completion(text)
         if completion is None:
             raise TrainingError(f"constrained decoding left the format: {text!r}")
-        return len(self.tokenizer(completion, add_special_tokens=False)["input_ids"]) + 1
+        if completion not in self.costs:
+            self.costs[completion] = len(self.tokenizer(completion, add_special_tokens=False)["input_ids"]) + 1
+        return self.costs[completion]
 
     def _completion(self, text: str) -> list[int]:
         completion = shortest_completion(text) or ""
@@ -76,7 +80,7 @@ class SixFieldConstraint(LogitsProcessor):
         if eos in generated:  # a finished row of a batch: generate pads it
             return eos
         allowed = self.enforcer.get_allowed_tokens(generated).allowed_tokens
-        candidates = torch.tensor(allowed, device=scores.device)
+        candidates = torch.from_numpy(np.asarray(allowed, dtype=np.int64)).to(scores.device)  # far faster than a list
         best = int(candidates[scores[candidates].argmax()])
         if best == eos:
             return best
