@@ -162,3 +162,22 @@ def results_ablation(
             fail(f"dvc exp show --json failed: {done.stderr.strip()[-500:]}")
         text, source = done.stdout, "dvc exp show --json"
     typer.echo(write_ablation_table(text, source, out), nl=False)
+
+
+@app.command("loss-curves", rich_help_panel=PANEL)
+def loss_curves(
+    stages: list[Path] = typer.Argument(
+        None, help="dvclive directories in training order (default: metrics/train_stage1 metrics/train_stage2)"
+    ),
+    out: Path = typer.Option(Path("reports/loss_curves.png"), help="the PNG"),
+    window: int = typer.Option(50, min=1, help="steps in the moving mean"),
+    params: Path = PARAMS,
+) -> None:
+    """Draw the LM and total training losses of the stages on one step axis (PNG), ln(vocabulary) marked."""
+    from pipeline.config import load_params
+    from pipeline.tools.loss_curves import draw_loss_curves, stage_series
+
+    dirs = stages or [Path("metrics/train_stage1"), Path("metrics/train_stage2")]
+    series = stage_series(dirs, [d.name.removeprefix("train_") for d in dirs])
+    written = draw_loss_curves(series, load_params(params).train.tiny.vocab_size, out, window)
+    typer.echo(f"wrote {written}")
