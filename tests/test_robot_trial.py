@@ -34,7 +34,7 @@ from pipeline.runtime.loop import DecisionRecord, EpisodeEnd, EpisodeResult
 from pipeline.runtime.policy import Observation
 from pipeline.runtime.reference import ForwardPolicy, RandomPolicy
 from pipeline.runtime.sim_backend import FrameTruth
-from pipeline.stages.robot_trial import PolicySpec, sim_trials
+from pipeline.stages.robot_trial import PolicySpec, sim_trials, trial_groups
 from schemas.vocab import (
     InstanceClass,
     LesionClass,
@@ -375,3 +375,19 @@ def test_stenovla_trials_in_lockstep_decide_as_they_do_one_at_a_time(tmp_path):
             pa, pb = a.pop("report_probabilities"), b.pop("report_probabilities")
             assert a == b, (trial.trial_id, a["step"])
             assert pa == pytest.approx(pb, abs=1e-5), "the batch's float rounding only"
+
+
+@pytest.mark.parametrize(
+    ("trials", "workers", "sizes"),
+    [(72, 2, [12] * 6), (4, 2, [2, 2]), (36, 1, [12, 12, 12]), (5, 2, [3, 2]), (1, 2, [1])],
+)
+def test_lockstep_groups_are_equal_and_keep_every_worker_busy(trials, workers, sizes):
+    """StenoVLA-3D's trials are dealt into equal lockstep groups (at most robot_trial.lockstep
+    = 16), as many as a multiple of the workers; the expert's run one by one; order is kept."""
+    params = load_params("params.yaml")
+    params = params.model_copy(update={"executor": params.executor.model_copy(update={"workers": workers})})
+    specs = list(range(trials))  # only their number and order matter to the grouping
+    groups = trial_groups(specs, PolicySpec(PolicyName.STENOVLA, None), params)
+    assert [len(g) for g in groups] == sizes
+    assert [t for g in groups for t in g] == specs
+    assert trial_groups(specs, PolicySpec(PolicyName.EXPERT, None), params) == [[t] for t in specs]

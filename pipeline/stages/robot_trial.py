@@ -261,13 +261,17 @@ def _judged(run: _SimTrial, result: EpisodeResult, policy: PolicySpec, params: P
 
 
 def trial_groups(trials: list[TrialSpec], policy: PolicySpec, params: Params) -> list[list[TrialSpec]]:
-    """The trials in the groups that run in lockstep: StenoVLA-3D's in groups of at most
-    ``robot_trial.lockstep`` spread evenly over the executor's workers; a rule-based
-    policy's one by one (nothing to batch)."""
-    if policy.name not in TRAINED_POLICIES:
+    """The trials in the groups that run in lockstep: StenoVLA-3D's in equal groups of at most
+    ``robot_trial.lockstep``, as many as a multiple of the executor's workers, so that no
+    worker is left with a short last group while the others wait (72 trials, 2 workers,
+    lockstep 16: six groups of 12, not four of 16 and one of 8); a rule-based policy's one
+    by one (nothing to batch)."""
+    if policy.name not in TRAINED_POLICIES or not trials:
         return [[trial] for trial in trials]
-    size = min(params.robot_trial.lockstep, -(-len(trials) // max(1, params.executor.workers)))
-    return [trials[i : i + size] for i in range(0, len(trials), max(1, size))]
+    workers = max(1, params.executor.workers)
+    count = workers * -(-len(trials) // (workers * params.robot_trial.lockstep))
+    size = -(-len(trials) // count)
+    return [trials[i : i + size] for i in range(0, len(trials), size)]
 
 
 def run_sim_trials(
