@@ -310,6 +310,7 @@ train:                    # StenoVLA-3D (SPEC §4 Training; training/): endocaus
       open_episodes: 64   # episode visits under way at most (they open at the rate they end) ...
       episodes_per_step: 4  # ... of which each step draws 4 and takes the next chunk of each (4 x 4 = 16 decisions)
       memory_trains_backbone: true  # the lesion, write and report losses reach LoRA through e_k's inputs
+      stage2_lr_scale: 1.0  # stage 2 at the same rates (SPEC 4)
     scratch:              # a randomly initialised backbone: every weight trained (README "What the scratch recipe needed": the sweep)
       backbone_trainable: true
       lr_backbone: 1.0e-3
@@ -322,6 +323,7 @@ train:                    # StenoVLA-3D (SPEC §4 Training; training/): endocaus
       open_episodes: 64   # one episode at a time, or all in step, leaves the image unread (README "StenoVLA-3D training")
       episodes_per_step: 4
       memory_trains_backbone: false  # the memory losses' gradient into a random backbone keeps it from reading the image
+      stage2_lr_scale: 0.1  # stage 2 at a tenth of stage 1's rates: at the same rates it unlearnt stage 1's steering (README "The learning experiment")
   optimizer:              # AdamW, in every recipe
     weight_decay: 0.01
     grad_clip: 1.0        # global norm over all trainable parameters

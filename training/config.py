@@ -122,8 +122,19 @@ class RecipeParams(Section):
         "false stops their gradient at F_proj, so the backbone learns from the LM loss alone",
     )
 
+    stage2_lr_scale: float = Field(
+        1.0,
+        gt=0,
+        description="stage 2's learning rates are stage 1's times this (1: the same rates, as SPEC 4 has them)",
+    )
+
     def epochs(self, stage: int) -> int:
         return self.stage1_epochs if stage == 1 else self.stage2_epochs
+
+    def rates(self, stage: int) -> dict[str, float]:
+        """The learning rate of each parameter group (backbone, lora, other) in ``stage``."""
+        scale = 1.0 if stage == 1 else self.stage2_lr_scale
+        return {"backbone": self.lr_backbone * scale, "lora": self.lr_lora * scale, "other": self.lr_other * scale}
 
 
 RecipeName = Literal["paper", "scratch"]
@@ -148,6 +159,7 @@ class RecipesParams(Section):
         stage1_epochs=3,
         stage2_epochs=1,
         memory_trains_backbone=False,
+        stage2_lr_scale=0.1,
     )
 
 

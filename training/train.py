@@ -118,10 +118,11 @@ def chunk_losses(
 
 
 def optimiser_and_schedule(
-    groups: dict[str, list[torch.nn.Parameter]], recipe: RecipeParams, weight_decay: float, steps: int
+    groups: dict[str, list[torch.nn.Parameter]], recipe: RecipeParams, weight_decay: float, steps: int, stage: int = 1
 ) -> tuple[torch.optim.AdamW, torch.optim.lr_scheduler.LambdaLR]:
-    """AdamW over the non-empty parameter groups at the recipe's rates, with its warm-up and schedule over ``steps``."""
-    rates = {"backbone": recipe.lr_backbone, "lora": recipe.lr_lora, "other": recipe.lr_other}
+    """AdamW over the non-empty parameter groups at the recipe's rates for ``stage``, with its
+    warm-up and schedule over ``steps``."""
+    rates = recipe.rates(stage)
     optimiser = torch.optim.AdamW(
         [{"params": ps, "lr": rates[name]} for name, ps in groups.items() if ps], weight_decay=weight_decay
     )
@@ -239,7 +240,7 @@ def _train_stage(
     epochs = recipe.epochs(stage)
     dropped = [torch.rand(len(dataset), generator=generator) < params.geometry_dropout for _ in range(epochs)]
     steps = interleaved_steps(chunks, epochs, recipe.open_episodes, recipe.episodes_per_step, generator)
-    optimiser, schedule = optimiser_and_schedule(groups, recipe, params.optimizer.weight_decay, len(steps))
+    optimiser, schedule = optimiser_and_schedule(groups, recipe, params.optimizer.weight_decay, len(steps), stage)
     loader = DataLoader(
         StageChunks(dataset, steps, dropped, builder),
         batch_size=None,
