@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -9,7 +10,13 @@ import numpy as np
 import pytest
 from dvclive import Live
 
-from pipeline.tools.loss_curves import LossCurveError, draw_loss_curves, moving_mean, stage_series
+from pipeline.tools.loss_curves import (
+    LossCurveError,
+    backbone_vocab_size,
+    draw_loss_curves,
+    moving_mean,
+    stage_series,
+)
 
 
 def _log_stage(directory: Path, lm: list[float]) -> Path:
@@ -51,3 +58,10 @@ def test_a_directory_without_losses_is_named(tmp_path: Path) -> None:
     (broken / "lm.tsv").write_text("step\tlm\n0\tnot-a-number\n")
     with pytest.raises(LossCurveError, match="lm.tsv: expected columns"):
         stage_series([tmp_path / "train_stage1"], ["stage1"])
+
+
+def test_the_uniform_guess_is_the_trained_backbones_vocabulary(tmp_path: Path) -> None:
+    (tmp_path / "config.json").write_text(json.dumps({"text_config": {"vocab_size": 1031}}))
+    assert backbone_vocab_size(tmp_path) == 1031
+    with pytest.raises(LossCurveError, match="missing/config.json: no text_config.vocab_size"):
+        backbone_vocab_size(tmp_path / "missing")

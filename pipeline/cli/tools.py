@@ -175,9 +175,10 @@ def loss_curves(
 ) -> None:
     """Draw the LM and total training losses of the stages on one step axis (PNG), ln(vocabulary) marked."""
     from pipeline.config import load_params
-    from pipeline.tools.loss_curves import draw_loss_curves, stage_series
+    from pipeline.tools.loss_curves import backbone_vocab_size, draw_loss_curves, stage_series
 
     dirs = stages or [Path("metrics/train_stage1"), Path("metrics/train_stage2")]
     series = stage_series(dirs, [d.name.removeprefix("train_") for d in dirs])
-    written = draw_loss_curves(series, load_params(params).train.tiny.vocab_size, out, window)
+    vocab = backbone_vocab_size(Path(load_params(params).train.backbone.checkpoint))
+    written = draw_loss_curves(series, vocab, out, window)
     typer.echo(f"wrote {written}")

@@ -9,6 +9,7 @@ and as a moving mean, with ln(vocabulary) marked: the LM loss of a uniform guess
 from __future__ import annotations
 
 import csv
+import json
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -50,6 +51,16 @@ def read_loss(metrics_dir: Path, loss: str) -> tuple[np.ndarray, np.ndarray]:
     except (KeyError, ValueError) as error:
         raise LossCurveError(f"{path}: expected columns 'step' and '{loss}' with numbers ({error})") from error
     return steps, values
+
+
+def backbone_vocab_size(checkpoint: Path) -> int:
+    """The text vocabulary of the backbone the stages trained (``config.json``'s ``text_config``):
+    the tiny backbone's may exceed ``train.tiny.vocab_size``, a real checkpoint's is its own."""
+    path = checkpoint / "config.json"
+    try:
+        return int(json.loads(path.read_text())["text_config"]["vocab_size"])
+    except (OSError, KeyError, ValueError) as error:
+        raise LossCurveError(f"{path}: no text_config.vocab_size to mark ln(vocabulary) with ({error})") from error
 
 
 def stage_series(metrics_dirs: Sequence[Path], names: Sequence[str]) -> list[LossSeries]:
