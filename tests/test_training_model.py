@@ -125,7 +125,7 @@ def test_memory_losses_can_be_kept_off_the_backbone(built):
 
 def _train(model, params, chunks, recipe, epochs) -> None:
     groups = model.parameter_groups()
-    optimiser, schedule = optimiser_and_schedule(groups, recipe, 0.01, epochs * sum(map(len, chunks)))
+    optimiser, schedule = optimiser_and_schedule(groups, recipe, 0.01, epochs * sum(map(len, chunks)), 1)
     trained = [p for group in groups.values() for p in group]
     model.train()
     for _ in range(epochs):

@@ -118,7 +118,7 @@ def chunk_losses(
 
 
 def optimiser_and_schedule(
-    groups: dict[str, list[torch.nn.Parameter]], recipe: RecipeParams, weight_decay: float, steps: int, stage: int = 1
+    groups: dict[str, list[torch.nn.Parameter]], recipe: RecipeParams, weight_decay: float, steps: int, stage: int
 ) -> tuple[torch.optim.AdamW, torch.optim.lr_scheduler.LambdaLR]:
     """AdamW over the non-empty parameter groups at the recipe's rates for ``stage``, with its
     warm-up and schedule over ``steps``."""
