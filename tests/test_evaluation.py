@@ -77,6 +77,10 @@ def test_the_labels_score_full_marks_and_the_loop_is_causal(built):
     metrics = scores(results)
     assert metrics["action"] == metrics["reasoning"] == metrics["opening_shape"] == 100.0
     assert metrics["valid_output"] == 100.0 and metrics["episodes"] == len(policy.order)
+    named = metrics["observation_target"]
+    assert named["accuracy"] == 100.0 and set(named["per_target"].values()) == {100.0}
+    assert sum(sum(row.values()) for row in named["confusion"].values()) == metrics["decisions"]
+    assert all(row[t] == sum(row.values()) for t, row in named["confusion"].items()), "the diagonal holds them all"
     loader = EndoCausalDataset(built / "data/endocausal", SPLIT, history=HISTORY)
     for observation, d in policy.seen:
         # the executed state follows the parsed navigation states by the one rule, as the labels do
@@ -118,6 +122,10 @@ def test_wrong_actions_and_garbage_are_counted_wrong(built, tmp_path):
     with pytest.raises(EvaluationError, match="test split has no recorded episode"):
         evaluate(Garbage(), built / "data/endocausal", Split.TEST, HISTORY)
     assert garbage["action"] == garbage["reasoning"] == garbage["valid_output"] == 0.0
+    confusion = garbage["observation_target"]["confusion"]  # a text without the template names no target
+    assert all(row["none"] == sum(row.values()) for row in confusion.values())
+    none_right = confusion.get("none", {}).get("none", 0)
+    assert garbage["observation_target"]["accuracy"] == pytest.approx(100 * none_right / n, abs=0.01)
     metrics_path = tmp_path / "metrics.json"
     written = write_evaluation(results, tmp_path / "eval", metrics_path)
     assert json.loads(metrics_path.read_text()) == written

@@ -255,7 +255,7 @@ def test_safety_with_several_polyps_of_different_outlines():
 
 
 def test_named_instances_reads_back_the_reasoning_template():
-    from pipeline.rules.reasoning import SeenInstance, named_instances, reasoning_text
+    from pipeline.rules.reasoning import SeenInstance, named_instances, named_target, reasoning_text
 
     seen = [SeenInstance(InstanceClass.POLYP, -60, -50), SeenInstance(InstanceClass.ULCER, 0, 0)]
     text = reasoning_text(
@@ -275,3 +275,8 @@ def test_named_instances_reads_back_the_reasoning_template():
     empty = reasoning_text([], TargetSource.TELEOP, None, explore, SafetyConstraint.NONE, forward, 320, 256, 0.15, 20)
     assert named_instances(empty) == set(), "'no polyp or ulcer in view' names nothing"
     assert named_instances("free text about a polyp") == set()
+    assert named_target(text) == "stenosis" and named_target(empty) == named_target("free text") == "none"
+    lumen = reasoning_text(
+        seen, TargetSource.LUMEN, (40.0, 0.0), explore, SafetyConstraint.NONE, forward, 320, 256, 0.15, 20
+    )
+    assert named_target(lumen) == "lumen" and InstanceClass.POLYP in named_instances(lumen)

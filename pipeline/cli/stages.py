@@ -464,6 +464,13 @@ def _echo_scores(name: str, scores: dict, split: str, metrics: Path) -> None:
         f"{base['always_forward_action']:.1f} %, navigation state {scores['navigation_state']:.1f} vs majority "
         f"{base['majority_navigation_state']:.1f} %; report per class {per_class}"
     )
+    if scores.get("observation_target"):
+        named = scores["observation_target"]
+        per_target = ", ".join(f"{t} {v:.0f} %" for t, v in named["per_target"].items())
+        typer.echo(
+            f"  sees which opening is in view? the observation names the label's target in "
+            f"{named['accuracy']:.1f} % (majority {base['majority_observation_target']:.1f}; {per_target})"
+        )
     if "frame_reading" in scores:
         reading = scores["frame_reading"]
         typer.echo(

@@ -4,10 +4,12 @@ Semantic = exact match after removing whitespace over the strings of the reasoni
 the per-step opening shape (one each per decision) and the episode report (one per episode);
 Action = exact match of ``motion_action``. Also accuracy, the navigation-state accuracy per
 annotated state, the report's accuracy per lesion class (presence, one per episode), the
-action confusion matrix and the per-decision latency; and, so a reader sees what the policy
-adds, the baselines on the same decisions: the Action of an answer that is always
-``forward``, the navigation-state accuracy of always the majority state, and per lesion
-class the report accuracy of always the majority presence (chance for the report heads).
+action confusion matrix, the target the observation names (the stenosis opening, the lumen
+or none: whether the policy sees which opening is in view) and the per-decision latency;
+and, so a reader sees what the policy adds, the baselines on the same decisions: the Action
+of an answer that is always ``forward``, the majority's observation target and navigation
+state, and per lesion class the report accuracy of always the majority presence (chance
+for the report heads).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import numpy as np
 
 from pipeline.evaluation.open_loop import OpenLoopEpisode
 from pipeline.rules.output_format import normalised
+from pipeline.rules.reasoning import NAMED_TARGETS, named_target
 from schemas.vocab import LesionClass, MotionAction, NavigationState
 
 
@@ -56,6 +59,9 @@ def scores(results: Sequence[OpenLoopEpisode], reasoning_trained: bool = True) -
     def percent(hits: Sequence[bool]) -> float:
         return round(100 * sum(hits) / len(hits), 2) if hits else 0.0
 
+    named = [(named_target(s.target.reasoning), named_target(s.parsed.reasoning or "")) for s in steps]
+    target_total = Counter(t for t, _ in named)
+
     return {
         "semantic": percent(semantic) if reasoning_trained else None,
         "action": percent(action),
@@ -68,10 +74,26 @@ def scores(results: Sequence[OpenLoopEpisode], reasoning_trained: bool = True) -
         "per_navigation_state": {
             n.value: round(100 * state_right[n] / state_total[n], 2) for n in NavigationState if state_total[n]
         },
+        "observation_target": (  # the target the observation names, against the label's
+            {
+                "accuracy": percent([t == p for t, p in named]),
+                "per_target": {
+                    t: percent([t == p for u, p in named if u == t]) for t in NAMED_TARGETS if target_total[t]
+                },
+                "confusion": {  # label -> predicted -> decisions
+                    t: {p: sum(1 for u, q in named if (u, q) == (t, p)) for p in NAMED_TARGETS}
+                    for t in NAMED_TARGETS
+                    if target_total[t]
+                },
+            }
+            if reasoning_trained
+            else None
+        ),
         "decisions": len(steps),
         "episodes": len(results),
         "baselines": {  # what answers that ignore the input score on the same decisions
             "always_forward_action": percent([s.target.motion_action is MotionAction.FORWARD for s in steps]),
+            "majority_observation_target": percent([t == target_total.most_common(1)[0][0] for t, _ in named]),
             "majority_navigation_state": percent(
                 [s.target.navigation_state is state_total.most_common(1)[0][0] for s in steps]
             ),

@@ -42,6 +42,7 @@ _NAMES = {
     InstanceClass.STENOSIS: "the stenosis opening",
     InstanceClass.LUMEN: "the lumen",
 }
+NAMED_TARGETS = ("stenosis", "lumen", "none")  # what an observation can name as the motion target (named_target)
 MIRRORED_WORDS = {"left": "right", "right": "left", "upper": "lower", "lower": "upper"}
 
 
@@ -114,3 +115,12 @@ def named_instances(reasoning: str) -> set[InstanceClass]:
     observation = reasoning.partition("Observation:")[2].partition("Interpretation:")[0]
     parts = [part.strip() for part in observation.strip().rstrip(".").split(";")]
     return {c for c, name in _NAMES.items() for part in parts if part.startswith(f"{name} at the ")}
+
+
+def named_target(reasoning: str) -> str:
+    """The motion target an R_k's observation names: ``stenosis`` (the opening), ``lumen``,
+    or ``none`` (no target in view, or a text that breaks the template)."""
+    named = named_instances(reasoning)
+    if InstanceClass.STENOSIS in named:
+        return "stenosis"
+    return "lumen" if InstanceClass.LUMEN in named else "none"
