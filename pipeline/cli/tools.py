@@ -182,3 +182,44 @@ def loss_curves(
     vocab = backbone_vocab_size(Path(load_params(params).train.backbone.checkpoint))
     written = draw_loss_curves(series, vocab, out, window)
     typer.echo(f"wrote {written}")
+
+
+@app.command("navigation-ceiling", rich_help_panel=PANEL)
+def navigation_ceiling(
+    dataset: Path = typer.Option(Path("data/endocausal"), "--dataset", help="the assembled dataset"),
+    split: str = typer.Option("test", help="the split scored (the lookup is fitted on train)"),
+    predictions: Path = typer.Option(
+        None, help="a policy's predictions.jsonl on that split: also its named target per opening area"
+    ),
+    out: Path = typer.Option(None, help="also write the figures here (JSON)"),
+    params: Path = PARAMS,
+) -> None:
+    """How much of the navigation state the prompt holds: the accuracy of a perfect reader of the
+    opening's area (now and in the history frames) and the executed reconstruction state."""
+    from pipeline.config import load_params
+    from pipeline.tools.navigation_ceiling import navigation_ceiling as measure
+
+    p = load_params(params)
+    if predictions is not None and not predictions.is_file():
+        fail(f"--predictions {predictions}: no such file")
+    try:
+        result = measure(
+            dataset, p.train.prompt.history, p.labels.stride, tuple(p.train.prompt.image_size), "train", split,
+            predictions,
+        )  # fmt: skip
+    except (ValueError, FileNotFoundError) as error:
+        fail(f"{dataset}: {error}")
+    typer.echo(f"navigation state on {split} ({result['decisions']} decisions), a lookup fitted on train:")
+    typer.echo(f"  the majority state: {result['majority_state']:.1f} %")
+    for name, value in result["ceilings"].items():
+        typer.echo(f"  {name}: {value:.1f} %")
+    for area, named in result.get("named_target_by_opening_area", {}).items():
+        typer.echo(
+            f"  opening {area}: {named['decisions']} decisions, target named right {named['named_right']:.1f} %, "
+            f"stenosis named {named['named_stenosis']:.1f} %"
+        )
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_suffix(out.suffix + ".tmp")
+        tmp.write_text(json.dumps(result, indent=2) + "\n")
+        tmp.replace(out)
