@@ -99,3 +99,26 @@ def test_the_endovla_baseline_of_a_run_is_its_row_with_three_switches_off():
         "| w/o persistent memory + temporal memory + geometry fusion | 70.0 | 60.0 | 10.0 | 20.0 | 40.0 | master |"
         in table
     )
+
+
+def test_a_metrics_file_an_experiment_carried_over_from_its_baseline_is_the_baselines_run():
+    """An experiment that re-ran only StenoVLA-3D (``dvc exp run -S train.ablation.X=false
+    robot_trial_stenovla``) still lists the baseline's EndoVLA* metrics: that row is the baseline's."""
+    experiments = _experiments()
+    master = experiments[1]
+    endovla = {"reasoning": True, "temporal_memory": False, "persistent_memory": False, "geometry_fusion": False}
+    master["data"]["params"]["params.yaml"]["data"]["train"]["endovla"] = endovla
+    row = {"semantic": 70.0, "action": 60.0, "esophag": 10.0, "colon": 20.0, "avg": 40.0}
+    file = {"data": {"policy": "endovla", "ablation": endovla, "table_i": row}}
+    master["data"]["metrics"]["metrics/robot_trial_endovla.json"] = file
+    revs = [rev for group in master["experiments"] for rev in group["revs"]]
+    assert revs and all(rev["data"]["timestamp"] > master["data"]["timestamp"] for rev in revs)
+    for rev in revs:
+        rev["data"]["metrics"]["metrics/robot_trial_endovla.json"] = copy.deepcopy(file)
+    runs = ablation_runs(experiments)
+    assert runs[("persistent_memory", "temporal_memory", "geometry_fusion")].name == "master"
+    assert runs[("reasoning",)].name == "no-reasoning", "each experiment's own StenoVLA-3D row still counts"
+    rerun = copy.deepcopy(file)
+    rerun["data"]["table_i"] = {**row, "action": 61.0}
+    revs[0]["data"]["metrics"]["metrics/robot_trial_endovla.json"] = rerun
+    assert ablation_runs(experiments)[("persistent_memory", "temporal_memory", "geometry_fusion")].row["action"] == 61.0

@@ -5,9 +5,11 @@ baseline revisions (the workspace first), each with its experiments. Every revis
 experiment whose ``params.yaml`` has ``train.ablation`` and whose metrics include
 ``metrics/robot_trial_stenovla.json`` (its ``table_i`` row: Semantic and Action open loop, the
 seen-phantom success) is a run, and so is its ``metrics/robot_trial_endovla.json`` (the
-EndoVLA* baseline: the switches of ``train.endovla``); for each setting the newest run counts
-(the workspace, which has no timestamp, only when nothing committed has that setting). DVC
-leaves a metric whose value is null out of its JSON, so a missing score reads as ``--``.
+EndoVLA* baseline: the switches of ``train.endovla``), except where an experiment's file is
+its baseline revision's (it did not re-run that stage: the run is the baseline's); for each
+setting the newest run counts (the workspace, which has no timestamp, only when nothing
+committed has that setting). DVC leaves a metric whose value is null out of its JSON, so a
+missing score reads as ``--``.
 ``dag_runs`` takes the robot-trial metrics of one ``dvc repro`` (each records its checkpoint's
 switches): the rows the DAG itself ran.
 
@@ -51,17 +53,25 @@ def _run(name: str, timestamp: str | None, switches: Mapping[str, bool], metrics
     return AblationRun(name, timestamp, off, {c: metrics["table_i"].get(c) for c in COLUMNS})
 
 
+def _metrics(entry: Mapping[str, Any]) -> dict[str, Any]:
+    """Each metrics file's values in one revision or experiment of ``dvc exp show --json``."""
+    return {path: m.get("data") for path, m in ((entry.get("data") or {}).get("metrics") or {}).items()}
+
+
 def _runs(exp_show: Sequence[Mapping[str, Any]]) -> Iterator[AblationRun]:
     for baseline in exp_show:
-        entries = [baseline] + [rev for group in baseline.get("experiments") or [] for rev in group["revs"]]
-        for entry in entries:
+        inherited = _metrics(baseline)
+        experiments = [rev for group in baseline.get("experiments") or [] for rev in group["revs"]]
+        for entry in [baseline, *experiments]:
             data = entry.get("data") or {}
             train = (data.get("params") or {}).get("params.yaml", {}).get("data", {}).get("train", {})
             for path, key in SOURCES.items():
-                metrics = (data.get("metrics") or {}).get(path, {}).get("data")
+                metrics = _metrics(entry).get(path)
                 switches = (metrics or {}).get("ablation") or train.get(key)
                 if switches is None or not metrics or "table_i" not in metrics:
                     continue
+                if entry is not baseline and metrics == inherited.get(path):
+                    continue  # the baseline's file, carried along by an experiment that did not re-run it
                 yield _run(entry.get("name") or entry["rev"][:7], data.get("timestamp"), switches, metrics)
 
 
