@@ -219,7 +219,8 @@ def navigation_ceiling(
             f"stenosis named {named['named_stenosis']:.1f} %"
         )
     if out is not None:
+        from schemas.atomic import atomic_path
+
         out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_suffix(out.suffix + ".tmp")
-        tmp.write_text(json.dumps(result, indent=2) + "\n")
-        tmp.replace(out)
+        with atomic_path(out) as tmp:
+            tmp.write_text(json.dumps(result, indent=2) + "\n")

@@ -65,8 +65,9 @@ def _runs(exp_show: Sequence[Mapping[str, Any]]) -> Iterator[AblationRun]:
         for entry in [baseline, *experiments]:
             data = entry.get("data") or {}
             train = (data.get("params") or {}).get("params.yaml", {}).get("data", {}).get("train", {})
+            files = _metrics(entry)
             for path, key in SOURCES.items():
-                metrics = _metrics(entry).get(path)
+                metrics = files.get(path)
                 switches = (metrics or {}).get("ablation") or train.get(key)
                 if switches is None or not metrics or "table_i" not in metrics:
                     continue

@@ -27,26 +27,29 @@ AREA_BINS_PX = (1.0, 4.0, 16.0, 64.0)  # bin edges of the opening's area, prompt
 BIN_NAMES = ("not in view", "under 1 px", "1-4 px", "4-16 px", "16-64 px", "64 px or more")
 
 
-def _opening_bins(decisions: pd.DataFrame, hulls: pd.DataFrame, frames: pd.Series, scale: np.ndarray) -> np.ndarray:
+def _opening_bins(decisions: pd.DataFrame, opening_px: pd.Series, frames: pd.Series, scale: np.ndarray) -> np.ndarray:
     """The area bin (index into BIN_NAMES) of the stenosis opening in ``frames`` of each
-    decision's recording, its area in full-size pixels times ``scale`` (per decision)."""
-    opening = hulls[hulls.instance_class == InstanceClass.STENOSIS.value]
-    area = opening.groupby(["recording_id", "frame_index"]).area.sum()
-    key = pd.MultiIndex.from_arrays([decisions.recording_id.to_numpy(), frames.to_numpy()], names=area.index.names)
-    px = area.reindex(key).fillna(0.0).to_numpy() * scale
+    decision's recording: ``opening_px`` (full-size pixels by recording and frame) times
+    ``scale`` (per decision)."""
+    key = pd.MultiIndex.from_arrays(
+        [decisions.recording_id.to_numpy(), frames.to_numpy()], names=opening_px.index.names
+    )
+    px = opening_px.reindex(key).fillna(0.0).to_numpy() * scale
     return np.where(px > 0, 1 + np.searchsorted(AREA_BINS_PX, px, side="right"), 0)
 
 
 def decision_keys(
     decisions: pd.DataFrame, hulls: pd.DataFrame, history: int, stride: int, prompt_size: tuple[int, int]
 ) -> pd.DataFrame:
-    """Per stride decision of an original episode: its split, navigation state, executed
-    reconstruction state and the opening's area bin now (``now``) and ``history`` decision
-    frames back (``back1`` ...; before the episode's first decision, its first frame, as
-    the prompt pads it)."""
+    """Per stride decision of an original episode: its split, navigation state, label
+    reasoning, executed reconstruction state and the opening's area bin now (``now``) and
+    ``history`` decision frames back (``back1`` ...; before the episode's first decision, its
+    first frame, as the prompt pads it)."""
     d = decisions[~decisions.is_transition & (decisions.variant == "original")].reset_index(drop=True)
     height, width = prompt_size
     scale = (height * width / (d.image_width * d.image_height)).to_numpy()
+    opening = hulls[hulls.instance_class == InstanceClass.STENOSIS.value]
+    opening_px = opening.groupby(["recording_id", "frame_index"]).area.sum()
     first = d.groupby("episode_id").frame_index.transform("min")
     keys = pd.DataFrame(
         {
@@ -54,12 +57,13 @@ def decision_keys(
             "step": d.step,
             "split": d.split,
             "navigation_state": d.navigation_state,
+            "reasoning": d.reasoning,
             "reconstruction": d.reconstruction_state_prev,
-            "now": _opening_bins(d, hulls, d.frame_index, scale),
+            "now": _opening_bins(d, opening_px, d.frame_index, scale),
         }
     )
     for back in range(1, history + 1):
-        keys[f"back{back}"] = _opening_bins(d, hulls, np.maximum(d.frame_index - stride * back, first), scale)
+        keys[f"back{back}"] = _opening_bins(d, opening_px, np.maximum(d.frame_index - stride * back, first), scale)
     return keys
 
 
@@ -112,11 +116,11 @@ def navigation_ceiling(
         },
     }
     if predictions is not None:
-        result["named_target_by_opening_area"] = _named_by_area(scored, dataset, predictions)
+        result["named_target_by_opening_area"] = _named_by_area(scored, predictions)
     return result
 
 
-def _named_by_area(scored: pd.DataFrame, dataset: Path, predictions: Path) -> dict[str, dict[str, Any]]:
+def _named_by_area(scored: pd.DataFrame, predictions: Path) -> dict[str, dict[str, Any]]:
     """Per area bin: decisions, and how often the policy's observation names its label's target."""
     rows = [json.loads(line) for line in predictions.read_text().splitlines() if line.strip()]
     said = pd.DataFrame(
@@ -126,11 +130,7 @@ def _named_by_area(scored: pd.DataFrame, dataset: Path, predictions: Path) -> di
             "predicted": [named_target(parse_output(r["text"]).reasoning or "") for r in rows],
         }
     )
-    labels = pd.read_parquet(
-        dataset / "tables/decisions.parquet", columns=["episode_id", "step", "is_transition", "reasoning"]
-    )
-    labels = labels[~labels.is_transition]
-    joined = scored.merge(said, on=["episode_id", "step"]).merge(labels, on=["episode_id", "step"])
+    joined = scored.merge(said, on=["episode_id", "step"])
     if joined.empty:
         raise ValueError(f"{predictions}: no prediction matches a decision of the {scored.split.iloc[0]} split")
     joined["label"] = joined.reasoning.map(named_target)
