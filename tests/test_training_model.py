@@ -155,20 +155,37 @@ def test_interleaved_steps_take_every_chunk_once_each_episode_in_order():
         for number, step in enumerate(steps):
             for key, epoch, rows, end in step:
                 visits.setdefault(key, []).append((number, epoch, rows[0], end))
-        assert len(visits) == 2 * len(episodes), "every episode once per epoch"
-        for segments in visits.values():
+        real = {key: seg for key, seg in visits.items() if seg[0][1] < 2}
+        assert len(real) == 2 * len(episodes), "every episode once per epoch"
+        for key, segments in visits.items():
             episode = segments[0][2] // 10
-            assert [rows % 10 for _, _, rows, _ in segments] == list(range(len(episodes[episode]))), "in order"
+            chunks = [rows % 10 for _, _, rows, _ in segments]
+            assert chunks == list(range(len(chunks))), "in order, from its first chunk"
             assert [n for n, _, _, _ in segments] == sorted({n for n, _, _, _ in segments}), "one chunk a step"
-            assert [end for _, _, _, end in segments] == [False] * (len(segments) - 1) + [True]
+            ends = [end for _, _, _, end in segments]
+            if key in real:
+                assert len(chunks) == len(episodes[episode]) and ends == [False] * (len(ends) - 1) + [True]
+            else:  # a spill-over visit: a prefix, cut where the stage ends
+                assert ends == [c == len(episodes[episode]) - 1 for c in chunks]
         for epoch in (0, 1):
-            assert sorted(s[0][2] // 10 for s in visits.values() if s[0][1] == epoch) == list(range(len(episodes)))
+            assert sorted(s[0][2] // 10 for s in real.values() if s[0][1] == epoch) == list(range(len(episodes)))
+        assert max(seg[-1][0] for seg in real.values()) == len(steps) - 1, "the stage ends with its last visit"
         under_way = max(
             len({key for key, seg in visits.items() if seg[0][0] <= n <= seg[-1][0]}) for n in range(len(steps))
         )
         assert under_way <= open_episodes
     alone = interleaved_steps(episodes, 1, 1, 1, torch.Generator())
     assert [len(step) for step in alone] == [1] * 12, "one episode at a time, chunk after chunk"
+
+
+def test_the_last_steps_mix_the_phases_of_an_episode():
+    """Where in its episode each chunk of the stage's last tenth lies: spread as over the whole stage,
+    not only the episodes' ends (what the steps held before the spill-over visits: 0.8 of the way)."""
+    episodes = [[[100 * e + c] for c in range(40)] for e in range(60)]
+    steps = interleaved_steps(episodes, 2, 16, 4, torch.Generator().manual_seed(0))
+    position = [rows[0] % 100 / 39 for step in steps[-len(steps) // 10 :] for _, _, rows, _ in step]
+    assert 0.4 < sum(position) / len(position) < 0.6
+    assert sum(p < 0.25 for p in position) / len(position) > 0.15, "episode starts among the last steps"
 
 
 def test_episodes_side_by_side_give_each_the_memory_and_losses_it_gets_alone(built):

@@ -13,8 +13,9 @@ reasoning the reasoning field is empty.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
+from itertools import chain
 from typing import Any
 
 import torch
@@ -125,6 +126,12 @@ class ChunkBuilder:
 StepPlan = list[tuple[int, int, list[int], bool]]  # per segment: visit, epoch, dataset rows, the episode's last chunk
 
 
+def _episode_orders(n: int, generator: torch.Generator) -> Iterator[int]:
+    """Seeded random orders of ``n`` episodes, one after another, without end."""
+    while True:
+        yield from torch.randperm(n, generator=generator).tolist()
+
+
 def interleaved_steps(
     episodes: Sequence[Sequence[list[int]]], epochs: int, open_episodes: int, per_step: int, generator: torch.Generator
 ) -> list[StepPlan]:
@@ -136,19 +143,28 @@ def interleaved_steps(
     episodes: a step's batch, and the steps around it, are neither one episode's consecutive
     decisions nor every episode's start or end at once (what a randomly initialised policy
     learns to echo instead of reading the image). Each episode's chunks still come in order.
-    A segment's key is its visit's number, unique in the stage."""
-    queue = iter(
-        [(epoch, e) for epoch in range(epochs) for e in torch.randperm(len(episodes), generator=generator).tolist()]
+
+    The stage ends with the last visit of its last epoch. Until then visits keep opening, from
+    further seeded orders: these spill-over visits (epoch ``epochs``) are prefixes of their
+    episodes, cut where the stage ends. Without them the last steps would hold only the ends of
+    the last visits (the final 2 % of a stage almost no decision before the stenosis), and a
+    policy trained at a constant rate ends on what it saw last. A segment's key is its visit's
+    number, unique in the stage."""
+    real = len(episodes) * epochs
+    queue = chain(
+        ((epoch, e) for epoch in range(epochs) for e in torch.randperm(len(episodes), generator=generator).tolist()),
+        ((epochs, e) for e in _episode_orders(len(episodes), generator)),
     )
-    visits = iter(range(epochs * len(episodes)))
     rate = per_step * len(episodes) / max(1, sum(map(len, episodes)))  # visits ending per step, on average
     under_way: list[list[int]] = []  # [visit, epoch, episode, next chunk]
+    opened = 0
     steps: list[StepPlan] = []
     while True:
         target = min(open_episodes, per_step + int(len(steps) * rate))
-        while len(under_way) < target and (nxt := next(queue, None)) is not None:
-            under_way.append([next(visits), *nxt, 0])
-        if not under_way:
+        while len(under_way) < target:
+            under_way.append([opened, *next(queue), 0])
+            opened += 1
+        if opened >= real and all(epoch == epochs for _, epoch, _, _ in under_way):
             return steps
         drawn = sorted(torch.randperm(len(under_way), generator=generator)[:per_step].tolist())
         step: StepPlan = []

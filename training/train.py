@@ -15,7 +15,8 @@ way at once; a step takes the next chunk of ``train.chunk_length`` decisions of
 its LM batch, and one step after the next, mix episodes and phases (one episode at a time
 leaves a randomly initialised backbone blind to the image: README "StenoVLA-3D training");
 each episode's memory starts at zero, is detached after every chunk and kept until its next.
-``epoch_mean`` is over the steps of the last epoch's visits.
+The stage ends with the last epoch's last visit, the phases still mixed (spill-over visits, cut
+there). ``epoch_mean`` is over the steps of the last epoch's visits.
 The recipe (``train.recipe``, training/recipe.py; fixed in stage 1 and stored in the spec)
 sets which backbone weights learn, the learning rates, warm-up, schedule, epochs and batch.
 Ablations (``train.ablation``, fixed in stage 1 and stored in the checkpoint's spec): without
@@ -238,7 +239,8 @@ def _train_stage(
     chunks = dataset.episode_chunks(params.chunk_length, settings.transitions)
     generator = torch.Generator().manual_seed(params.seed + stage)
     epochs = recipe.epochs(stage)
-    dropped = [torch.rand(len(dataset), generator=generator) < params.geometry_dropout for _ in range(epochs)]
+    # one geometry-dropout draw per epoch, and one for the spill-over visits (interleaved_steps)
+    dropped = [torch.rand(len(dataset), generator=generator) < params.geometry_dropout for _ in range(epochs + 1)]
     steps = interleaved_steps(chunks, epochs, recipe.open_episodes, recipe.episodes_per_step, generator)
     optimiser, schedule = optimiser_and_schedule(groups, recipe, params.optimizer.weight_decay, len(steps), stage)
     loader = DataLoader(
@@ -258,7 +260,7 @@ def _train_stage(
                     states.pop(segment.key, None)
                 else:
                     states[segment.key] = after[segment.key].detach()
-            epoch = min(e for _, e, _, _ in plan)
+            epoch = min(min(e for _, e, _, _ in plan), epochs - 1)  # a spill-over visit counts in the last epoch
             for name, value in losses.items():
                 live.log_metric(f"loss/{name}", value.item())
                 sums[epoch][name].append(value.item())
