@@ -174,6 +174,7 @@ def test_interleaved_steps_take_every_chunk_once_each_episode_in_order():
             len({key for key, seg in visits.items() if seg[0][0] <= n <= seg[-1][0]}) for n in range(len(steps))
         )
         assert under_way <= open_episodes
+    assert interleaved_steps([], 2, 4, 2, torch.Generator()) == [], "no episode, no step"
     alone = interleaved_steps(episodes, 1, 1, 1, torch.Generator())
     assert [len(step) for step in alone] == [1] * 12, "one episode at a time, chunk after chunk"
 

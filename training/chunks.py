@@ -150,6 +150,8 @@ def interleaved_steps(
     the last visits (the final 2 % of a stage almost no decision before the stenosis), and a
     policy trained at a constant rate ends on what it saw last. A segment's key is its visit's
     number, unique in the stage."""
+    if not episodes:
+        return []  # no episode to visit (the spill-over orders below would never yield one)
     real = len(episodes) * epochs
     queue = chain(
         ((epoch, e) for epoch in range(epochs) for e in torch.randperm(len(episodes), generator=generator).tolist()),
