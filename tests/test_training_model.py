@@ -12,10 +12,10 @@ import torch
 from pipeline.config import Params, load_params
 from pipeline.rules.output_format import FIELDS, parse_output
 from pipeline.runtime.policy import Observation
-from schemas.vocab import LesionClass, ReconstructionState
+from schemas.vocab import LesionClass, NavigationState, ReconstructionAction, ReconstructionState
 from tests.tiny_vla import INSTRUCTION, build_tiny_vla, episode_chunks, synthetic_episode, tiny_params
 from training.checkpoint import BACKBONE, load_checkpoint, save_checkpoint
-from training.chunks import ChunkBuilder, Part, interleaved_steps
+from training.chunks import ChunkBuilder, Part, flipped_state, interleaved_steps, state_flips
 from training.config import DecodeParams
 from training.latency import bench_policy
 from training.memory import MemoryState
@@ -67,6 +67,63 @@ def test_targets_are_masked_and_token_weighted(built):
     assert tokenizer.decode(motion).strip("<>/") == "up_left"
     assert set(weights.tolist()) == {1.0, 3.0, 20.0}
     assert chunk.review.tolist() == [1.0, 0.5, 1.0], "needs-review samples weigh 0.5"
+
+
+ON, OFF = ReconstructionState.ON, ReconstructionState.OFF
+
+
+@pytest.mark.parametrize(
+    ("recorded", "state", "expected"),
+    [
+        (OFF, NavigationState.PREPARE_STENOSIS_ENTRY, (ON, ReconstructionAction.NO_CHANGE)),
+        (ON, NavigationState.TRAVERSE_STENOSIS, (OFF, ReconstructionAction.ACTIVATE_3D)),
+        (OFF, NavigationState.CONFIRM_STENOSIS_END, (ON, ReconstructionAction.DEACTIVATE_3D)),
+        (ON, NavigationState.COMPLETED, (OFF, ReconstructionAction.NO_CHANGE)),
+        (OFF, NavigationState.ALIGN_STENOSIS, (ON, ReconstructionAction.NO_CHANGE)),
+    ],
+)
+def test_a_flipped_prompt_state_reads_the_command_against_it(recorded, state, expected):
+    """SPEC rule 8 against the other executed state: a policy that is ON past the stenosis deactivates."""
+    assert flipped_state(recorded, state) == expected
+
+
+def test_state_flips_are_seeded_draws_over_stride_decisions():
+    """One mask per draw, stride decisions only; share 0 draws nothing, so the stage trains as before."""
+    from types import SimpleNamespace
+
+    dataset = SimpleNamespace(decisions=[SimpleNamespace(is_transition=i % 5 == 4) for i in range(400)])
+    generator = torch.Generator().manual_seed(3)
+    assert state_flips(dataset, 0.0, 2, generator) == [] and torch.equal(
+        generator.get_state(), torch.Generator().manual_seed(3).get_state()
+    )
+    masks = state_flips(dataset, 0.25, 2, generator)
+    again = state_flips(dataset, 0.25, 2, torch.Generator().manual_seed(3))
+    assert len(masks) == 2 and all(torch.equal(a, b) for a, b in zip(masks, again)), "seeded"
+    assert not any(m[4::5].any() for m in masks), "transition samples keep their recorded state"
+    assert all(0.15 < m.float().mean() < 0.3 for m in masks) and not torch.equal(*masks)
+
+
+def test_a_flipped_decision_shows_the_other_state_and_its_command(built):
+    """Stage 2 with ``state_flip``: the flipped row's prompt and command target change, the others do not."""
+    params, model = built
+    builder = ChunkBuilder(
+        model.processor, model.spec.prompt, True, params.stage2.token_weights, params.loss.review, model.spec.ablation
+    )
+    samples = EPISODES[0][:3]
+    plain = builder.batch([Part(0, samples, [False] * 3, False)]).encoded
+    flipped = builder.batch([Part(0, samples, [False] * 3, False, [False, False, True])]).encoded
+    tokenizer = model.processor.tokenizer
+
+    def row(encoded, i: int) -> tuple[str, str]:
+        n, ids = int(encoded.prompt_lengths[i]), encoded.inputs["input_ids"][i]
+        return tokenizer.decode(ids[:n]), tokenizer.decode(encoded.labels[i][encoded.labels[i] != IGNORE])
+
+    assert [row(plain, i) for i in (0, 1)] == [row(flipped, i) for i in (0, 1)]
+    (prompt, target), (prompt_flipped, target_flipped) = row(plain, 2), row(flipped, 2)
+    assert "Reconstruction state: OFF" in prompt and "Reconstruction state: ON" in prompt_flipped
+    assert "<reconstruction_action>activate_3d<" in target, "the recorded OFF -> ON decision"
+    assert "<reconstruction_action>no_change<" in target_flipped, "already ON in the flipped prompt"
+    assert target.replace("activate_3d", "no_change") == target_flipped, "every other field as recorded"
 
 
 def test_only_lora_and_new_modules_get_gradients(built):

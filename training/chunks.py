@@ -14,7 +14,7 @@ reasoning the reasoning field is empty.
 from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from itertools import chain
 from typing import Any
 
@@ -23,7 +23,8 @@ from torch import Tensor
 from torch.utils.data import Dataset
 from transformers import ProcessorMixin
 
-from schemas.vocab import ReconstructionState
+from pipeline.rules.reconstruction import executed_state, reconstruction_command
+from schemas.vocab import NavigationState, ReconstructionAction, ReconstructionState
 from training.config import AblationParams, PromptParams, TokenWeightParams
 from training.dataset import EndoCausalDataset
 from training.frames import resize
@@ -48,6 +49,7 @@ class Part:
     samples: Sequence[dict[str, Any]]
     dropped: Sequence[bool]
     episode_end: bool
+    flipped: Sequence[bool] = ()  # the prompt shows the other executed state (empty: none)
 
 
 @dataclass
@@ -93,12 +95,16 @@ class ChunkBuilder:
         samples = [s for part in parts for s in part.samples]
         dropped = [d for part in parts for d in part.dropped]
         geometry = [fusion and s["geometry_available"] and not drop for s, drop in zip(samples, dropped)]
+        flipped = [bool(f) for part in parts for f in (part.flipped or [False] * len(part.samples))]
         texts, targets = [], []
-        for sample, used in zip(samples, geometry):
+        for sample, used, flip in zip(samples, geometry, flipped):
+            output = decision_output(sample, used, self.ablation.reasoning)
             state = list(ReconstructionState)[sample["reconstruction_state_prev"]] if self.controller_state else None
+            if flip and state is not None:
+                state, command = flipped_state(state, output.navigation_state)
+                output = replace(output, reconstruction_action=command)
             text = prompt_text(sample["instruction"], self.prompt.history, state, used)
             texts.append(chat_text(self.processor, text, self.prompt.history + 1))
-            output = decision_output(sample, used, self.ablation.reasoning)
             targets.append(target_tokens(self.processor, output, self.token_weights))
         frames = torch.cat([torch.cat([s["history"], s["image"][None]]) for s in samples])
         frames = resize(frames, self.prompt.image_size)
@@ -121,6 +127,24 @@ class ChunkBuilder:
             shape=torch.tensor([s["opening_shape"] for s in samples]),
             report=torch.tensor([[float(part.samples[-1][f"report_{c}_present"]) for c in LESIONS] for part in parts]),
         )
+
+
+def flipped_state(
+    recorded: ReconstructionState, state: NavigationState
+) -> tuple[ReconstructionState, ReconstructionAction]:
+    """The other executed state than the recorded one, and the command target read against it
+    (SPEC rule 8), as if the policy had reached this decision in the wrong state."""
+    previous = ReconstructionState.ON if recorded is ReconstructionState.OFF else ReconstructionState.OFF
+    return previous, reconstruction_command(previous, executed_state(previous, state))
+
+
+def state_flips(dataset: EndoCausalDataset, share: float, draws: int, generator: torch.Generator) -> list[Tensor]:
+    """``draws`` seeded masks (one per epoch) of the stride decisions whose prompt shows the other
+    executed state, each with probability ``share``; no mask, and no draw, when ``share`` is 0."""
+    if share == 0:
+        return []
+    stride = torch.tensor([not d.is_transition for d in dataset.decisions])
+    return [(torch.rand(len(stride), generator=generator) < share) & stride for _ in range(draws)]
 
 
 StepPlan = list[tuple[int, int, list[int], bool]]  # per segment: visit, epoch, dataset rows, the episode's last chunk
@@ -181,7 +205,8 @@ def interleaved_steps(
 
 class StageChunks(Dataset[Chunk]):
     """A stage's steps (:func:`interleaved_steps`) in training order; ``dropped[epoch][i]``:
-    decision i's geometry is dropped in that epoch."""
+    decision i's geometry is dropped in that epoch; ``flipped[epoch][i]`` (none when empty):
+    its prompt shows the other executed state (:func:`flipped_state`)."""
 
     def __init__(
         self,
@@ -189,8 +214,10 @@ class StageChunks(Dataset[Chunk]):
         steps: Sequence[StepPlan],
         dropped: Sequence[Tensor],
         builder: ChunkBuilder,
+        flipped: Sequence[Tensor] = (),
     ) -> None:
         self.dataset, self.steps, self.dropped, self.builder = dataset, steps, dropped, builder
+        self.flipped = flipped
 
     def __len__(self) -> int:
         return len(self.steps)
@@ -199,7 +226,13 @@ class StageChunks(Dataset[Chunk]):
         step = self.steps[index]
         samples = iter(self.dataset.samples([i for _, _, rows, _ in step for i in rows]))
         parts = [
-            Part(visit, [next(samples) for _ in rows], [bool(self.dropped[epoch][i]) for i in rows], end)
+            Part(
+                visit,
+                [next(samples) for _ in rows],
+                [bool(self.dropped[epoch][i]) for i in rows],
+                end,
+                [bool(self.flipped[epoch][i]) for i in rows] if self.flipped else (),
+            )
             for visit, epoch, rows, end in step
         ]
         return self.builder.batch(parts)

@@ -128,6 +128,15 @@ class RecipeParams(Section):
         description="stage 2's learning rates are stage 1's times this (1: the same rates, as SPEC 4 has them)",
     )
 
+    state_flip: float = Field(
+        0.0,
+        ge=0,
+        lt=1,
+        description="stage 2: the share of stride decisions whose prompt shows the other executed state, "
+        "with the command target read against it (SPEC rule 8), so the policy learns to leave a state it "
+        "entered wrongly (0: every prompt shows the recorded state, as SPEC 4 has it)",
+    )
+
     def epochs(self, stage: int) -> int:
         return self.stage1_epochs if stage == 1 else self.stage2_epochs
 

@@ -41,7 +41,7 @@ from torch.utils.data import DataLoader
 
 from schemas.atomic import sha256_tree
 from training.checkpoint import load_checkpoint, read_spec, save_checkpoint
-from training.chunks import Chunk, ChunkBuilder, StageChunks, interleaved_steps
+from training.chunks import Chunk, ChunkBuilder, StageChunks, interleaved_steps, state_flips
 from training.config import LossWeightParams, RecipeParams, TrainParams
 from training.dataset import EndoCausalDataset
 from training.device import resolve_device, seed_everything
@@ -242,9 +242,10 @@ def _train_stage(
     # one geometry-dropout draw per epoch, and one for the spill-over visits (interleaved_steps)
     dropped = [torch.rand(len(dataset), generator=generator) < params.geometry_dropout for _ in range(epochs + 1)]
     steps = interleaved_steps(chunks, epochs, recipe.open_episodes, recipe.episodes_per_step, generator)
+    flipped = state_flips(dataset, recipe.state_flip, epochs + 1, generator) if settings.controller_state else []
     optimiser, schedule = optimiser_and_schedule(groups, recipe, params.optimizer.weight_decay, len(steps), stage)
     loader = DataLoader(
-        StageChunks(dataset, steps, dropped, builder),
+        StageChunks(dataset, steps, dropped, builder, flipped),
         batch_size=None,
         num_workers=params.loader_workers,
         collate_fn=_identity,
