@@ -311,7 +311,6 @@ train:                    # StenoVLA-3D (SPEC §4 Training; training/): endocaus
       episodes_per_step: 4  # ... of which each step draws 4 and takes the next chunk of each (4 x 4 = 16 decisions)
       memory_trains_backbone: true  # the lesion, write and report losses reach LoRA through e_k's inputs
       stage2_lr_scale: 1.0  # stage 2 at the same rates (SPEC 4)
-      state_flip: 0.0     # every prompt shows the recorded executed state (SPEC 4)
     scratch:              # a randomly initialised backbone: every weight trained (README "What the scratch recipe needed": the sweep)
       backbone_trainable: true
       lr_backbone: 1.0e-3
@@ -325,7 +324,6 @@ train:                    # StenoVLA-3D (SPEC §4 Training; training/): endocaus
       episodes_per_step: 4
       memory_trains_backbone: false  # the memory losses' gradient into a random backbone keeps it from reading the image
       stage2_lr_scale: 0.1  # stage 2 at a tenth of stage 1's rates: at the same rates it unlearnt stage 1's steering (README "The learning experiment")
-      state_flip: 0.0     # stage 2 prompts showing the other executed state (a probe: README "The learning experiment")
   optimizer:              # AdamW, in every recipe
     weight_decay: 0.01
     grad_clip: 1.0        # global norm over all trainable parameters
@@ -339,6 +337,8 @@ train:                    # StenoVLA-3D (SPEC §4 Training; training/): endocaus
     transitions: true     # plus the off-stride reconstruction-transition samples
     controller_state: true   # the prompt carries the previous target controller state s^r_{k-1}
     token_weights: {motion: 3.0, activate: 20.0, no_change: 1.0}
+    state_flip: 0.0       # share of stride prompts showing the other executed state, the command read against
+                          # it (rule 8); 0: every prompt shows the recorded state (SPEC 4)
   decode:
     max_new_tokens: 192   # greedy
     use_cache: true       # the same greedy text as without (tests/test_training_model.py), faster; the paper

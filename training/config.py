@@ -128,15 +128,6 @@ class RecipeParams(Section):
         description="stage 2's learning rates are stage 1's times this (1: the same rates, as SPEC 4 has them)",
     )
 
-    state_flip: float = Field(
-        0.0,
-        ge=0,
-        lt=1,
-        description="stage 2: the share of stride decisions whose prompt shows the other executed state, "
-        "with the command target read against it (SPEC rule 8), so the policy learns to leave a state it "
-        "entered wrongly (0: every prompt shows the recorded state, as SPEC 4 has it)",
-    )
-
     def epochs(self, stage: int) -> int:
         return self.stage1_epochs if stage == 1 else self.stage2_epochs
 
@@ -182,6 +173,14 @@ class StageParams(Section):
     transitions: bool = Field(description="add the off-stride reconstruction-transition samples")
     controller_state: bool = Field(description="the prompt carries the previous target controller state")
     token_weights: TokenWeightParams = TokenWeightParams()
+    state_flip: float = Field(
+        0.0,
+        ge=0,
+        lt=1,
+        description="with controller_state: the share of stride decisions whose prompt shows the other "
+        "executed state, the command target read against it (SPEC rule 8), so the policy learns to leave "
+        "a state it entered wrongly (0: every prompt shows the recorded state, as SPEC 4 has it)",
+    )
 
 
 class DecodeParams(Section):
