@@ -242,7 +242,7 @@ def _train_stage(
     # one geometry-dropout draw per epoch, and one for the spill-over visits (interleaved_steps)
     dropped = [torch.rand(len(dataset), generator=generator) < params.geometry_dropout for _ in range(epochs + 1)]
     steps = interleaved_steps(chunks, epochs, recipe.open_episodes, recipe.episodes_per_step, generator)
-    flipped = state_flips(dataset, settings.state_flip, epochs + 1, generator) if settings.controller_state else []
+    flipped = state_flips(dataset, settings.state_flip, epochs + 1, generator)
     optimiser, schedule = optimiser_and_schedule(groups, recipe, params.optimizer.weight_decay, len(steps), stage)
     loader = DataLoader(
         StageChunks(dataset, steps, dropped, builder, flipped),
