@@ -332,12 +332,12 @@ train:                    # StenoVLA-3D (SPEC §4 Training; training/): endocaus
   stage1:
     transitions: false    # stride-4 samples only
     controller_state: false
-    token_weights: {motion: 1.0, activate: 1.0, no_change: 1.0}
+    token_weights: {motion: 1.0, activate: 1.0, no_change: 1.0, lesion: 1.0}
     state_flip: 0.0       # no controller state in stage 1's prompts: nothing to flip
   stage2:                 # continues from stage 1
     transitions: true     # plus the off-stride reconstruction-transition samples
     controller_state: true   # the prompt carries the previous target controller state s^r_{k-1}
-    token_weights: {motion: 3.0, activate: 20.0, no_change: 1.0}
+    token_weights: {motion: 3.0, activate: 20.0, no_change: 1.0, lesion: 1.0}
     state_flip: 0.0       # share of stride prompts showing the other executed state, the command read against
                           # it (rule 8); 0: every prompt shows the recorded state (SPEC 4)
   decode:

@@ -280,3 +280,21 @@ def test_named_instances_reads_back_the_reasoning_template():
         seen, TargetSource.LUMEN, (40.0, 0.0), explore, SafetyConstraint.NONE, forward, 320, 256, 0.15, 20
     )
     assert named_target(lumen) == "lumen" and InstanceClass.POLYP in named_instances(lumen)
+
+
+def test_lesion_clauses_span_the_observations_polyps_and_ulcers_and_nothing_else():
+    from pipeline.rules.reasoning import SeenInstance, lesion_clauses, reasoning_text
+
+    explore, none, forward = NavigationState.EXPLORE_LUMEN, SafetyConstraint.NONE, MotionAction.FORWARD
+    seen = [SeenInstance(InstanceClass.ULCER, 0, 0), SeenInstance(InstanceClass.POLYP, 90, 0)]
+    cases = [
+        (seen, TargetSource.STENOSIS, (3.0, -2.0), "a polyp at the right side; an ulcer at the centre"),
+        (seen, TargetSource.LUMEN, (40.0, 0.0), "a polyp at the right side; an ulcer at the centre"),
+        (seen[:1], TargetSource.TELEOP, None, "an ulcer at the centre"),
+        ([], TargetSource.TELEOP, None, "no polyp or ulcer in view"),
+    ]
+    for instances, source, offset, clauses in cases:
+        text = reasoning_text(instances, source, offset, explore, none, forward, 320, 256, 0.15, 20)
+        start, end = lesion_clauses(text)
+        assert text[start:end] == clauses
+    assert lesion_clauses("") is None and lesion_clauses("Observation: a polyp somewhere.") is None

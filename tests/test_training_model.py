@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -10,17 +11,28 @@ import pytest
 import torch
 
 from pipeline.config import Params, load_params
-from pipeline.rules.output_format import FIELDS, parse_output
+from pipeline.rules.output_format import FIELDS, DecisionOutput, parse_output
+from pipeline.rules.reasoning import SeenInstance, reasoning_text
 from pipeline.runtime.policy import Observation
-from schemas.vocab import LesionClass, NavigationState, ReconstructionAction, ReconstructionState
+from schemas.vocab import (
+    InstanceClass,
+    LesionClass,
+    MotionAction,
+    NavigationState,
+    OpeningShape,
+    ReconstructionAction,
+    ReconstructionState,
+    SafetyConstraint,
+    TargetSource,
+)
 from tests.tiny_vla import INSTRUCTION, build_tiny_vla, episode_chunks, synthetic_episode, tiny_params
 from training.checkpoint import BACKBONE, load_checkpoint, save_checkpoint
 from training.chunks import ChunkBuilder, Part, flipped_state, interleaved_steps, state_flips
-from training.config import DecodeParams
+from training.config import DecodeParams, TokenWeightParams
 from training.latency import bench_policy
 from training.memory import MemoryState
 from training.policy import StenoVLAPolicy
-from training.prompting import IGNORE
+from training.prompting import IGNORE, target_tokens
 from training.train import chunk_losses, optimiser_and_schedule, optimiser_step
 
 EPISODES = [synthetic_episode("ep-a", 6, seed=1), synthetic_episode("ep-b", 6, seed=2, geometry_from=3)]
@@ -67,6 +79,26 @@ def test_targets_are_masked_and_token_weighted(built):
     assert tokenizer.decode(motion).strip("<>/") == "up_left"
     assert set(weights.tolist()) == {1.0, 3.0, 20.0}
     assert chunk.review.tolist() == [1.0, 0.5, 1.0], "needs-review samples weigh 0.5"
+
+
+@pytest.mark.parametrize(
+    ("seen", "clause"),
+    [([SeenInstance(InstanceClass.POLYP, -60, -50)], "a polyp at the upper-left"), ([], "no polyp or ulcer in view")],
+)
+def test_the_reasonings_lesion_clauses_take_the_lesion_weight(built, seen, clause):
+    _, model = built
+    explore, forward, none = NavigationState.EXPLORE_LUMEN, MotionAction.FORWARD, SafetyConstraint.NONE
+    reasoning = reasoning_text(seen, TargetSource.LUMEN, (40.0, 0.0), explore, none, forward, 320, 256, 0.15, 20)
+    output = DecisionOutput(
+        reasoning, explore, none, OpeningShape.NOT_OBSERVABLE, forward, ReconstructionAction.NO_CHANGE
+    )
+    target = target_tokens(model.processor, output, TokenWeightParams(lesion=4.0))
+    heavy = model.processor.tokenizer.decode([i for i, w in zip(target.ids, target.weights) if w == 4.0])
+    assert heavy.strip() == clause, "the lesion clauses, and no word of the target's clause"
+    unweighted = target_tokens(model.processor, output, TokenWeightParams())
+    assert unweighted.ids == target.ids and set(unweighted.weights) == {1.0}
+    empty = target_tokens(model.processor, replace(output, reasoning=""), TokenWeightParams(lesion=4.0))
+    assert set(empty.weights) == {1.0}, "an empty trace (the reasoning ablation) has no lesion clause"
 
 
 ON, OFF = ReconstructionState.ON, ReconstructionState.OFF

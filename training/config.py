@@ -167,6 +167,11 @@ class TokenWeightParams(Section):
     motion: float = Field(1.0, gt=0, description="tokens of the motion_action value")
     activate: float = Field(1.0, gt=0, description="tokens of an activate_3d / deactivate_3d value")
     no_change: float = Field(1.0, gt=0, description="tokens of a no_change value")
+    lesion: float = Field(
+        1.0,
+        gt=0,
+        description="tokens of the reasoning's lesion clauses: the polyps and ulcers it names in view, or none",
+    )
 
 
 class StageParams(Section):

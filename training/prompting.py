@@ -18,6 +18,7 @@ from torch import Tensor
 from transformers import PreTrainedTokenizerBase, ProcessorMixin
 
 from pipeline.rules.output_format import DecisionOutput, format_output
+from pipeline.rules.reasoning import lesion_clauses
 from schemas.records import Decision
 from schemas.vocab import (
     MotionAction,
@@ -75,11 +76,16 @@ class Target:
 
 
 def target_tokens(processor: ProcessorMixin, output: DecisionOutput, weights: TokenWeightParams) -> Target:
-    """Tokenise ``format_output(output)``; tokens of the motion and reconstruction values get their weights."""
+    """Tokenise ``format_output(output)``; tokens of the motion and reconstruction values and of
+    the reasoning's lesion clauses get their weights."""
     text = format_output(output)
     encoded = processor.tokenizer(text, add_special_tokens=False, return_offsets_mapping=True)
     recon = weights.no_change if output.reconstruction_action is ReconstructionAction.NO_CHANGE else weights.activate
     spans = [(_value_span(text, "motion_action"), weights.motion), (_value_span(text, "reconstruction_action"), recon)]
+    lesions = lesion_clauses(output.reasoning)
+    if lesions is not None:
+        offset = _value_span(text, "reasoning")[0]
+        spans.append(((offset + lesions[0], offset + lesions[1]), weights.lesion))
     token_weights = [
         next((w for (lo, hi), w in spans if start < hi and end > lo), 1.0) for start, end in encoded["offset_mapping"]
     ]

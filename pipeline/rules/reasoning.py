@@ -42,6 +42,9 @@ _NAMES = {
     InstanceClass.STENOSIS: "the stenosis opening",
     InstanceClass.LUMEN: "the lumen",
 }
+NO_LESION = "no polyp or ulcer in view"
+NO_TARGET = "no stenosis or lumen target in view"
+OBSERVATION = "Observation: "
 NAMED_TARGETS = ("stenosis", "lumen", "none")  # what an observation can name as the motion target (named_target)
 MIRRORED_WORDS = {"left": "right", "right": "left", "upper": "lower", "lower": "upper"}
 
@@ -94,16 +97,16 @@ def reasoning_text(
     lesions = [s for s in seen if s.instance_class in (InstanceClass.POLYP, InstanceClass.ULCER)]
     parts = sorted(
         f"{_NAMES[s.instance_class]} at the {spatial_word(s.dx, s.dy, width, height, centre_fraction)}" for s in lesions
-    ) or ["no polyp or ulcer in view"]
+    ) or [NO_LESION]
     if target_offset is not None:
         dx, dy = target_offset
         name = _NAMES[InstanceClass.STENOSIS if target_source is TargetSource.STENOSIS else InstanceClass.LUMEN]
         where = spatial_word(dx, dy, width, height, centre_fraction)
         parts.append(f"{name} at the {where}, offset {_offset(dx, dy, offset_quantum_px)} from the image centre")
     else:
-        parts.append("no stenosis or lumen target in view")
+        parts.append(NO_TARGET)
     return (
-        f"Observation: {'; '.join(parts)}. "
+        f"{OBSERVATION}{'; '.join(parts)}. "
         f"Interpretation: {_STATE[state]}; {_SAFETY[safety]}. "
         f"Decision: {action_phrase(action)}."
     )
@@ -115,6 +118,23 @@ def named_instances(reasoning: str) -> set[InstanceClass]:
     observation = reasoning.partition("Observation:")[2].partition("Interpretation:")[0]
     parts = [part.strip() for part in observation.strip().rstrip(".").split(";")]
     return {c for c, name in _NAMES.items() for part in parts if part.startswith(f"{name} at the ")}
+
+
+def lesion_clauses(reasoning: str) -> tuple[int, int] | None:
+    """Where an R_k's observation says which polyps and ulcers are in view: the character span
+    of its lesion clauses (or of ``no polyp or ulcer in view``), up to the target's clause;
+    None for a text that breaks the template (an empty trace included)."""
+    start = reasoning.find(OBSERVATION)
+    if start < 0:
+        return None
+    start += len(OBSERVATION)
+    targets = (
+        f"; {_NAMES[InstanceClass.STENOSIS]} at the ",
+        f"; {_NAMES[InstanceClass.LUMEN]} at the ",
+        f"; {NO_TARGET}",
+    )
+    ends = [end for end in (reasoning.find(target, start) for target in targets) if end >= 0]
+    return (start, min(ends)) if ends else None
 
 
 def named_target(reasoning: str) -> str:
