@@ -45,6 +45,7 @@ _NAMES = {
 NO_LESION = "no polyp or ulcer in view"
 NO_TARGET = "no stenosis or lumen target in view"
 OBSERVATION = "Observation: "
+INTERPRETATION = "Interpretation: "
 NAMED_TARGETS = ("stenosis", "lumen", "none")  # what an observation can name as the motion target (named_target)
 MIRRORED_WORDS = {"left": "right", "right": "left", "upper": "lower", "lower": "upper"}
 
@@ -107,7 +108,7 @@ def reasoning_text(
         parts.append(NO_TARGET)
     return (
         f"{OBSERVATION}{'; '.join(parts)}. "
-        f"Interpretation: {_STATE[state]}; {_SAFETY[safety]}. "
+        f"{INTERPRETATION}{_STATE[state]}; {_SAFETY[safety]}. "
         f"Decision: {action_phrase(action)}."
     )
 
@@ -122,19 +123,16 @@ def named_instances(reasoning: str) -> set[InstanceClass]:
 
 def lesion_clauses(reasoning: str) -> tuple[int, int] | None:
     """Where an R_k's observation says which polyps and ulcers are in view: the character span
-    of its lesion clauses (or of ``no polyp or ulcer in view``), up to the target's clause;
-    None for a text that breaks the template (an empty trace included)."""
+    of its lesion clauses (or of ``no polyp or ulcer in view``), every clause before the
+    target's, which the template always writes last; None for a text that breaks the template
+    (an empty trace included)."""
     start = reasoning.find(OBSERVATION)
-    if start < 0:
+    end = reasoning.find(f". {INTERPRETATION}", start)
+    if start < 0 or end < 0:
         return None
     start += len(OBSERVATION)
-    targets = (
-        f"; {_NAMES[InstanceClass.STENOSIS]} at the ",
-        f"; {_NAMES[InstanceClass.LUMEN]} at the ",
-        f"; {NO_TARGET}",
-    )
-    ends = [end for end in (reasoning.find(target, start) for target in targets) if end >= 0]
-    return (start, min(ends)) if ends else None
+    target = reasoning.rfind("; ", start, end)
+    return (start, target) if target >= 0 else None
 
 
 def named_target(reasoning: str) -> str:
