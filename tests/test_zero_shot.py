@@ -3,17 +3,18 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
 import pytest
 
 from pipeline.config import load_params
-from pipeline.evaluation.trials import TrialError
+from pipeline.evaluation.trials import TrialError, seen_trials
 from pipeline.evaluation.zero_shot_table import PAPER_ROWS, zero_shot_table
 from pipeline.phantom.recordings import recording_specs
 from pipeline.stages.dataset_chain import simulated_dataset
-from pipeline.stages.robot_trial import PolicySpec
+from pipeline.stages.robot_trial import PolicySpec, sim_trials
 from pipeline.stages.zero_shot import shifted_recordings, zero_shot
 from schemas.split import SplitDecision
 from schemas.tables import read_records
@@ -74,6 +75,33 @@ def test_the_shifted_recordings_are_relabelled_from_the_shifted_scene(base, tmp_
     moved = read_records(shifted / "tables" / "decisions.parquet", SplitDecision)
     assert moved and {d.recording_id for d in moved} == {"sim-000-esophagus"}
     assert [(d.frame_index, d.target_cx) for d in moved] != [(d.frame_index, d.target_cx) for d in plain]
+
+
+def test_a_shifted_trial_is_the_trial_simulated_with_the_shifted_params(tmp_path):
+    """The stage runs every shift's trials in one set; a trial carrying its shift runs exactly as
+    the same trial under the shifted params, its files under OUT/<shift>/trials."""
+    from pipeline.phantom.shifts import shifted_params
+
+    params = _params()
+    trial = seen_trials(params)[0]
+    forward = PolicySpec(PolicyName.FORWARD)
+    for folder in ("view/trials", "direct", "plain"):
+        (tmp_path / folder).mkdir(parents=True)
+    [carried] = sim_trials([replace(trial, shift=DomainShift.VIEW)], forward, params, tmp_path)
+    [direct] = sim_trials([trial], forward, shifted_params(params, DomainShift.VIEW), tmp_path / "direct")
+    [plain] = sim_trials([trial], forward, params, tmp_path / "plain")
+
+    def log(folder: Path) -> dict:
+        """The trial's log but its timings."""
+        entry = json.loads((folder / f"{trial.trial_id}.json").read_text())
+        decisions = [{k: v for k, v in d.items() if k != "policy_seconds"} for d in entry["decisions"]]
+        return {**{k: v for k, v in entry.items() if k != "latency"}, "decisions": decisions}
+
+    assert {k: v for k, v in carried.items() if not k.endswith("_s")} == {
+        k: v for k, v in direct.items() if not k.endswith("_s")
+    }
+    assert log(tmp_path / "view/trials") == log(tmp_path / "direct")
+    assert log(tmp_path / "plain")["decisions"] != log(tmp_path / "direct")["decisions"], "the shift changes the views"
 
 
 def test_recordings_the_simulator_did_not_make_cannot_be_shifted(base):

@@ -54,7 +54,15 @@ from pipeline.rules.report import EpisodeReport, present_classes, visible
 from pipeline.runtime.loop import DecisionRecord, EpisodeEnd, EpisodeResult
 from pipeline.runtime.sim_backend import FrameTruth
 from schemas.errors import EndoCausalError
-from schemas.vocab import OPENING_SHAPE_CLASSES, InstanceClass, LesionClass, NavigationState, Organ, PolicyName
+from schemas.vocab import (
+    OPENING_SHAPE_CLASSES,
+    DomainShift,
+    InstanceClass,
+    LesionClass,
+    NavigationState,
+    Organ,
+    PolicyName,
+)
 
 PROCEDURES = (Organ.ESOPHAGUS, Organ.COLON)
 CRITERIA = ("lesions_detected", "stenosis_kept_in_view", "no_polyp_contact", "stop_in_normal_lumen", "report_correct")
@@ -116,12 +124,14 @@ class TrialSet(StrEnum):
 
 @dataclass(frozen=True)
 class TrialSpec:
-    """One simulated trial: its phantom (a recording's spec) and the seed of the tip's motion and noise."""
+    """One simulated trial: its phantom (a recording's spec), the seed of the tip's motion and
+    noise, and the zero-shot domain shift it is simulated under (None: the sample's scene)."""
 
     trial_id: str
     trial_set: TrialSet
     phantom: RecordingSpec
     motion_seed: int
+    shift: DomainShift | None = None
 
 
 def _rng(params: Params, trial_set: TrialSet, organ_index: int, i: int) -> np.random.Generator:

@@ -39,6 +39,7 @@ from pipeline.evaluation.table_i import trial_table
 from pipeline.evaluation.trials import TrialError, TrialSpec, judge_trial, report_dict, trial_metrics, trial_specs
 from pipeline.phantom.camera import TipState
 from pipeline.phantom.episode import phantom_simulator
+from pipeline.phantom.shifts import shifted_params
 from pipeline.phantom.simulator import PhantomSimulator
 from pipeline.pointmaps import load_estimator
 from pipeline.runtime.geometry_worker import GeometryWorker
@@ -182,7 +183,8 @@ def _run_log(result: EpisodeResult, truth: dict[int, FrameTruth] | None) -> dict
 
 @dataclass
 class _SimTrial:
-    """One simulated trial's simulator (and the tip's start pose), camera, geometry worker and video."""
+    """One simulated trial's simulator (and the tip's start pose), camera, geometry worker, video
+    and the folder of its log and video."""
 
     trial: TrialSpec
     sim: PhantomSimulator
@@ -190,14 +192,18 @@ class _SimTrial:
     camera: SimCamera
     worker: GeometryWorker
     video: TrialVideo
+    directory: Path
 
     @classmethod
     def open(cls, trial: TrialSpec, params: Params, out_dir: Path) -> _SimTrial:
+        """A shifted trial's scene is ``params`` under its shift, its files in OUT/<shift>/trials."""
+        if trial.shift is not None:
+            params, out_dir = shifted_params(params, trial.shift), out_dir / trial.shift.value / "trials"
         sim = phantom_simulator(trial.phantom, params, trial.motion_seed)
         c = sim.scene.camera
         worker = _worker(params, Intrinsics(fx=c.fx, fy=c.fy, cx=c.cx, cy=c.cy), hardware_timing=False)
         video = TrialVideo(out_dir / f"{trial.trial_id}.mp4", params.sample.fps, c.width, c.height)
-        return cls(trial, sim, sim.state, SimCamera(sim, params.labels.stride), worker, video)
+        return cls(trial, sim, sim.state, SimCamera(sim, params.labels.stride), worker, video, out_dir)
 
 
 def sim_trials(trials: list[TrialSpec], policy: PolicySpec, params: Params, out_dir: Path) -> list[dict[str, Any]]:
@@ -221,7 +227,7 @@ def sim_trials(trials: list[TrialSpec], policy: PolicySpec, params: Params, out_
             for i, run in enumerate(runs)
         }
         results = lockstep(episodes, shared.decide_batch if batched else _each_own(agents))
-    return [_judged(run, results[i], policy, params, out_dir) for i, run in enumerate(runs)]
+    return [_judged(run, results[i], policy, params) for i, run in enumerate(runs)]
 
 
 def _each_own(agents: list[Policy]) -> DecideBatch:
@@ -229,7 +235,7 @@ def _each_own(agents: list[Policy]) -> DecideBatch:
     return lambda observations: {i: agents[i].decide(o) for i, o in observations.items()}
 
 
-def _judged(run: _SimTrial, result: EpisodeResult, policy: PolicySpec, params: Params, out_dir: Path) -> dict[str, Any]:
+def _judged(run: _SimTrial, result: EpisodeResult, policy: PolicySpec, params: Params) -> dict[str, Any]:
     """Judge one trial, write its log; its summary."""
     trial, spec, sim = run.trial, run.trial.phantom, run.sim
     verdict = judge_trial(result, run.camera.truth, sim.anatomy, params.labels.min_visible_px)
@@ -250,7 +256,7 @@ def _judged(run: _SimTrial, result: EpisodeResult, policy: PolicySpec, params: P
         **verdict.as_dict(),
         **_run_log(result, {t.frame_index: t for t in run.camera.truth}),
     }
-    with atomic_path(out_dir / f"{trial.trial_id}.json") as tmp:
+    with atomic_path(run.directory / f"{trial.trial_id}.json") as tmp:
         tmp.write_text(json.dumps(log, indent=1) + "\n")
     return {
         **summary,

@@ -8,6 +8,8 @@ For each shift of ``zero_shot.shifts`` (pipeline/phantom/shifts.py):
   scores them, on the first ``zero_shot.max_decisions`` decisions of each episode;
 - closed loop: ``zero_shot.trials_per_procedure`` seen trials per procedure (the sample's
   phantoms from their entrance pose) under the shift; Esophag. and Colon. are their success.
+  Every shift's trials run in one set, in lockstep groups across shifts, so a StenoVLA-3D
+  decides them in batches as the robot-trial stage does.
 
 Outputs (OUT replaced in one rename)::
 
@@ -22,6 +24,7 @@ from __future__ import annotations
 
 import json
 import tempfile
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -92,18 +95,23 @@ def zero_shot(
     """Every shift's open-loop scores and trials; writes OUT, TABLE and METRICS (each atomically)."""
     specs = shifted_recordings(dataset, params)
     open_loop_policy = _open_loop_policy(policy, params)
-    trials = seen_trials(_trials_params(params))
+    shifts = params.zero_shot.shifts
+    trials = [replace(t, shift=shift) for shift in shifts for t in seen_trials(_trials_params(params))]
     recipe = training_notes(policy, params)["recipe"]
     metrics: dict[str, Any] = {"policy": policy.name.value, "recipe": recipe, "shifts": {}}
     with atomic_path(out_dir) as tmp:
         tmp.mkdir(parents=True)
-        for shift in params.zero_shot.shifts:
-            shifted = shifted_params(params, shift)
+        loops = {}
+        for shift in shifts:
             out = tmp / shift.value
             (out / "trials").mkdir(parents=True)
-            loop = _open_loop(open_loop_policy, specs, shifted, out) if open_loop_policy else None
-            summaries = run_sim_trials(trials, policy, shifted, out / "trials", desc=f"zero-shot {shift.value}")
-            row = trial_metrics(policy.name, summaries, loop)
+            loops[shift] = (
+                _open_loop(open_loop_policy, specs, shifted_params(params, shift), out) if open_loop_policy else None
+            )
+        summaries = run_sim_trials(trials, policy, params, tmp, desc="zero-shot trials")
+        for shift in shifts:
+            loop = loops[shift]
+            row = trial_metrics(policy.name, [s for t, s in zip(trials, summaries) if t.shift is shift], loop)
             metrics["shifts"][shift.value] = {
                 "row": row["table_i"],
                 "decisions": loop["decisions"] if loop else 0,
