@@ -9,7 +9,7 @@ executor:                 # how every per-episode stage runs; results are the sa
   ray_num_cpus_per_task: 1.0
 
 sample:                   # the embedded sample: simulated phantom recordings
-  recordings: 8           # alternates esophagus / colon; opening shapes cycle over all five
+  recordings: 6           # the demo's size (split 4 / 1 / 1); alternates esophagus / colon; opening shapes cycle over all five
   max_frames: 720         # an episode longer than this is cut and terminated incomplete
   width: 320
   height: 256
@@ -177,7 +177,7 @@ split:                    # by original recording, stratified by organ (SPEC §3
   test: 0.1
 
 augment:                  # training split only (SPEC §3.15); each variant's drawn parameters are stored
-  variants: 7             # per training recording: aug-1 .. aug-7
+  variants: 1             # per training recording: aug-1 (the demo's size; SPEC 15's dataset has about 7: aug-1 .. aug-7)
   seed: 20261212          # with the recording and variant index, seeds each variant's draw
   rotation_max_deg: 45    # rotation about the image centre, uniform in +-45 degrees
   hflip_probability: 0.5
@@ -222,7 +222,7 @@ lerobot:                  # optional export of data/endocausal as LeRobotDataset
 evaluate:                 # open-loop evaluation (SPEC 4): greedy decoding by train.decode, at stride labels.stride
   split: test             # the recorded (unaugmented) episodes of this split
   lockstep: 16            # episodes replayed side by side, each round's decisions in one batch (1: one at a time)
-  max_decisions: null     # the first this many decisions of each episode (null: all)
+  max_decisions: 40       # the first this many decisions of each episode (the demo's size; null: all)
 
 audit:                    # endocausal audit: re-verifies data/endocausal against the raw files and the rules
   scale_tolerance: 0.005  # |95th percentile of a stored view's valid Z - 1| allowed (float16 rounding)
@@ -405,11 +405,11 @@ zero_shot:                # endocausal zero-shot: the policy, unchanged, on the 
     hue_deg: 20.0         # hue rotated by this
     saturation: 1.35      # saturation scaled by this
     family: 0.7           # weight of an unseen texture family (a cellular crypt pattern)
-  max_decisions: 24       # open loop: the first 24 decisions of each re-simulated test episode (null: all; the demo's size)
+  max_decisions: 8        # open loop: the first 8 decisions of each re-simulated test episode (null: all; the demo's size)
   trials_per_procedure: 1 # closed-loop trials per organ and shift, on the seen trials' phantoms (the demo's; the paper: 36)
 
 robot_trial:              # endocausal robot-trial --backend sim: closed-loop trials in the phantom simulator
   seed: 20261212          # draws each trial's motion seed (drift, noise), the unseen phantoms and the random policy's moves
-  trials_per_procedure: 2 # seen trials per organ, on the sample's phantoms from their entrance pose (Table I); the paper's protocol is 36
-  unseen_trials_per_procedure: 2  # per organ, on phantoms the sample never used (generalisation, reported apart)
+  trials_per_procedure: 1 # seen trials per organ, on the sample's phantoms from their entrance pose (Table I; the demo's size); the paper's protocol is 36
+  unseen_trials_per_procedure: 1  # per organ, on phantoms the sample never used (generalisation, reported apart; the demo's size)
   lockstep: 16            # StenoVLA-3D trials side by side per process, each round's decisions in one batch (1: one at a time)
