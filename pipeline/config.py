@@ -38,7 +38,7 @@ class ExecutorParams(Section):
 
 
 class SampleParams(Section):
-    recordings: int = Field(8, ge=1)
+    recordings: int = Field(6, ge=1)
     max_frames: int = Field(720, ge=40, description="longer episodes are cut and terminated incomplete")
     width: int = Field(320, ge=64)
     height: int = Field(256, ge=64)
@@ -320,7 +320,7 @@ class AugmentParams(Section):
     Factor ranges are (low, high), drawn uniformly; 1 leaves the image unchanged.
     """
 
-    variants: int = Field(7, ge=0, description="variants per training recording")
+    variants: int = Field(1, ge=0, description="variants per training recording (SPEC 15: about 7; the demo 1)")
     seed: int = Field(20261212, ge=0, description="with the recording and variant index, seeds each variant")
     rotation_max_deg: float = Field(45.0, ge=0, le=45, description="rotation drawn uniformly in +-this")
     hflip_probability: float = Field(0.5, ge=0, le=1)
@@ -419,10 +419,10 @@ class RobotTrialParams(Section):
 
     seed: int = Field(20261212, ge=0, description="draws the trials' motion seeds, the unseen phantoms, random's moves")
     trials_per_procedure: int = Field(
-        2, ge=1, description="seen trials per organ, on the sample's phantoms (Table I); the paper's protocol is 36"
+        1, ge=1, description="seen trials per organ, on the sample's phantoms (Table I); the paper's protocol is 36"
     )
     unseen_trials_per_procedure: int = Field(
-        2, ge=0, description="trials per organ on phantoms the sample never used (generalisation, reported apart)"
+        1, ge=0, description="trials per organ on phantoms the sample never used (generalisation, reported apart)"
     )
     lockstep: int = Field(
         16, ge=1, description="StenoVLA-3D trials run side by side in one process, each round's decisions in one batch"
@@ -439,7 +439,7 @@ class ZeroShotParams(Section):
     deformation: DeformationShift = DeformationShift()
     texture: TextureShift = TextureShift()
     max_decisions: int | None = Field(
-        24, ge=1, description="open loop: the first this many decisions of each re-simulated episode (null: all)"
+        8, ge=1, description="open loop: the first this many decisions of each re-simulated episode (null: all)"
     )
     trials_per_procedure: int = Field(1, ge=1, description="closed-loop trials per organ and shift (the paper: 36)")
 

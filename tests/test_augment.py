@@ -236,7 +236,7 @@ def _run(paths: dict[str, Path], out: Path, params: Params):
 
 def test_training_recordings_get_seven_relabelled_variants_with_exact_frames(tmp_path):
     paths = _stage_inputs(tmp_path, Split.TRAIN)
-    summary = _run(paths, tmp_path / "out", _params(write_frames=True))
+    summary = _run(paths, tmp_path / "out", _params(write_frames=True, variants=7))  # SPEC 15's seven
     variants = read_records(tmp_path / "out/variants.parquet", AugmentVariant)
     decisions = read_records(tmp_path / "out/decisions.parquet", Decision)
     assert (summary.recordings, summary.variants) == (1, 7)
