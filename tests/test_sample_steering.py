@@ -1,5 +1,5 @@
 """The embedded sample asks a policy to steer (issue #13): the stages from `sample` to `labels`
-with the project's params.yaml (the demo's 8 recordings), then the shares of the original
+with the project's params.yaml (the demo's 6 recordings), then the shares of the original
 episodes' stride decisions against the targets (slow)."""
 
 from __future__ import annotations
