@@ -222,7 +222,7 @@ lerobot:                  # optional export of data/endocausal as LeRobotDataset
 evaluate:                 # open-loop evaluation (SPEC 4): greedy decoding by train.decode, at stride labels.stride
   split: test             # the recorded (unaugmented) episodes of this split
   lockstep: 16            # episodes replayed side by side, each round's decisions in one batch (1: one at a time)
-  max_decisions: null     # the first this many decisions of each episode (null: all; the first 40 are all explore)
+  max_decisions: null     # the first this many decisions of each episode (null: all)
 
 audit:                    # endocausal audit: re-verifies data/endocausal against the raw files and the rules
   scale_tolerance: 0.005  # |95th percentile of a stored view's valid Z - 1| allowed (float16 rounding)

@@ -196,9 +196,11 @@ class _SimTrial:
 
     @classmethod
     def open(cls, trial: TrialSpec, params: Params, out_dir: Path) -> _SimTrial:
-        """A shifted trial's scene is ``params`` under its shift, its files in OUT/<shift>/trials."""
+        """A shifted trial's scene is ``params`` under its shift, its files in OUT/<shift>/trials
+        (the folder made here)."""
         if trial.shift is not None:
             params, out_dir = shifted_params(params, trial.shift), out_dir / trial.shift.value / "trials"
+            out_dir.mkdir(parents=True, exist_ok=True)
         sim = phantom_simulator(trial.phantom, params, trial.motion_seed)
         c = sim.scene.camera
         worker = _worker(params, Intrinsics(fx=c.fx, fy=c.fy, cx=c.cx, cy=c.cy), hardware_timing=False)

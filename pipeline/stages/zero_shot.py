@@ -95,19 +95,18 @@ def zero_shot(
     """Every shift's open-loop scores and trials; writes OUT, TABLE and METRICS (each atomically)."""
     specs = shifted_recordings(dataset, params)
     open_loop_policy = _open_loop_policy(policy, params)
-    shifts = params.zero_shot.shifts
-    trials = [replace(t, shift=shift) for shift in shifts for t in seen_trials(_trials_params(params))]
+    shifts, seen = params.zero_shot.shifts, seen_trials(_trials_params(params))
+    trials = [replace(t, shift=shift) for shift in shifts for t in seen]
     recipe = training_notes(policy, params)["recipe"]
     metrics: dict[str, Any] = {"policy": policy.name.value, "recipe": recipe, "shifts": {}}
     with atomic_path(out_dir) as tmp:
         tmp.mkdir(parents=True)
-        loops = {}
-        for shift in shifts:
-            out = tmp / shift.value
-            (out / "trials").mkdir(parents=True)
-            loops[shift] = (
-                _open_loop(open_loop_policy, specs, shifted_params(params, shift), out) if open_loop_policy else None
-            )
+        loops = {
+            shift: _open_loop(open_loop_policy, specs, shifted_params(params, shift), tmp / shift.value)
+            if open_loop_policy
+            else None
+            for shift in shifts
+        }
         summaries = run_sim_trials(trials, policy, params, tmp, desc="zero-shot trials")
         for shift in shifts:
             loop = loops[shift]
