@@ -21,7 +21,7 @@ from pipeline.rules.output_format import (
     shortest_completion,
 )
 from schemas.vocab import MotionAction, NavigationState, OpeningShape, ReconstructionAction, SafetyConstraint
-from training.constrained import SixFieldConstraint, tokenizer_data
+from training.constrained import SixFieldConstraint, completion_tokens, tokenizer_data
 from training.errors import TrainingError
 from training.tiny_backbone import train_tokenizer
 
@@ -103,6 +103,17 @@ def test_every_prefix_of_an_output_completes_to_a_well_formed_one(output, cut):
     completion = shortest_completion(prefix)
     assert completion is not None and parse_output(prefix + completion).valid
     assert shortest_completion(text) == ""
+
+
+@pytest.mark.parametrize("kind", ["tiny", "prose"])
+@settings(max_examples=40, deadline=None)
+@given(output=OUTPUTS, cut=st.floats(0, 1))
+def test_no_prefix_needs_more_tokens_than_the_longest_completion(kind, output, cut):
+    """The bound below which the budget guard runs holds for every prefix of every output."""
+    tokenizer, data = _tokenizer(kind)
+    text = format_output(output)
+    completion = shortest_completion(text[: int(cut * len(text))])
+    assert completion is not None and completion_tokens(tokenizer, completion) <= data.longest_completion
 
 
 @pytest.mark.parametrize(

@@ -29,6 +29,7 @@ from tests.tiny_vla import INSTRUCTION, build_tiny_vla, episode_chunks, syntheti
 from training.checkpoint import BACKBONE, load_checkpoint, save_checkpoint
 from training.chunks import ChunkBuilder, Part, flipped_state, interleaved_steps, state_flips
 from training.config import DecodeParams, TokenWeightParams
+from training.errors import TrainingError
 from training.latency import bench_policy
 from training.memory import MemoryState
 from training.policy import StenoVLAPolicy
@@ -410,6 +411,34 @@ def test_from_checkpoint_uses_params(built, tmp_path):
     p = load_params(ROOT / "params.yaml")
     policy = StenoVLAPolicy.from_checkpoint(tmp_path / "ckpt", p.train)
     assert policy.decode == p.train.decode and policy.history == 1 and policy.name == "stenovla3d"
+
+
+def test_a_policy_from_a_checkpoint_decides_with_its_lora_merged(built, tmp_path):
+    """from_checkpoint folds LoRA into the backbone (inference only): the same prompt pass up to
+    float rounding and the same greedy text as the adapters applied layer by layer."""
+    params, model = built
+    with torch.no_grad():
+        for p in model.parameter_groups()["lora"]:
+            p.add_(torch.randn_like(p) * 0.05)
+    save_checkpoint(model, tmp_path / "ckpt")
+    unmerged = load_checkpoint(tmp_path / "ckpt").eval()
+    policy = StenoVLAPolicy.from_checkpoint(tmp_path / "ckpt", params)
+    merged = policy.model
+    assert merged.merged and not unmerged.merged
+    assert not any("lora_" in name for name, _ in merged.named_parameters())
+    chunk = episode_chunks(model, params, EPISODES[1], 6)[0]
+    with torch.no_grad():
+        passes = [
+            m.decision_pass(chunk.encoded, m.geometry(chunk.clips, chunk.geometry), chunk.geometry)
+            for m in (unmerged, merged)
+        ]
+    torch.testing.assert_close(passes[0].lm_loss, passes[1].lm_loss, rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(passes[0].features, passes[1].features, rtol=1e-4, atol=1e-5)
+    reference = StenoVLAPolicy(unmerged, policy.decode)
+    for k in (1, 2):
+        assert policy.decide(_observation(k, k > 1)) == reference.decide(_observation(k, k > 1))
+    with pytest.raises(TrainingError, match="merged"):
+        save_checkpoint(merged, tmp_path / "again")
 
 
 def test_seeded_training_steps_are_deterministic(tmp_path):

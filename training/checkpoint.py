@@ -22,6 +22,7 @@ import torch
 from safetensors.torch import load_file, save_file
 
 from schemas.atomic import atomic_path
+from training.errors import TrainingError
 from training.model import ModelSpec, StenoVLA3D
 from training.pointmap_encoder import PointMapEncoder
 
@@ -31,6 +32,10 @@ BACKBONE = "backbone.safetensors"
 
 def save_checkpoint(model: StenoVLA3D, directory: Path, notes: dict[str, Any] | None = None) -> Path:
     """Write the checkpoint into ``directory`` (replaced atomically)."""
+    if model.merged:
+        raise TrainingError(
+            f"{directory}: a model with its LoRA merged (inference only) cannot be saved as a checkpoint"
+        )
     modules = {
         f"{name}.{key}": value.detach().cpu().contiguous()
         for name, module in model.new_modules().items()

@@ -8,6 +8,9 @@ That alone allows every spelling of the fixed tags, so a model can spend the tok
 makes validity hold by construction: before each greedy token it checks that the
 tokenizer's own encoding of the shortest completion after it still fits the tokens left,
 and otherwise emits that completion of the text so far (which fitted at the previous step).
+While more tokens are left than the longest completion of any prefix takes (counted once
+per tokenizer over every place a prefix can stop), every token passes that check, so it is
+made only near the end of the budget.
 
 lm-format-enforcer's transformers integration imports a module transformers 5 no longer
 has, so the tokenizer data are built here from its documented parts.
@@ -15,6 +18,7 @@ has, so the tokenizer data are built here from its documented parts.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from functools import cache
 
 import numpy as np
@@ -23,7 +27,7 @@ from lmformatenforcer import RegexParser, TokenEnforcer
 from lmformatenforcer.tokenenforcer import TokenEnforcerTokenizerData
 from transformers import LogitsProcessor, PreTrainedTokenizerBase
 
-from pipeline.rules.output_format import output_pattern, shortest_completion
+from pipeline.rules.output_format import output_pattern, prefix_states, shortest_completion
 from training.errors import TrainingError
 
 
@@ -33,11 +37,37 @@ def format_parser() -> RegexParser:
     return RegexParser(output_pattern())
 
 
-def tokenizer_data(tokenizer: PreTrainedTokenizerBase) -> TokenEnforcerTokenizerData:
-    """lm-format-enforcer's view of ``tokenizer``: every regular token's text (built once per tokenizer)."""
+@dataclass(frozen=True)
+class FormatTokens:
+    """What the constraint needs of one tokenizer, built once per tokenizer (:func:`tokenizer_data`)."""
+
+    enforcer: TokenEnforcerTokenizerData  # lm-format-enforcer's prefix tree of the vocabulary
+    longest_completion: int  # tokens of the longest shortest-completion of any prefix, end-of-turn included
+
+
+def completion_tokens(tokenizer: PreTrainedTokenizerBase, completion: str) -> int:
+    """Tokens ``tokenizer`` spends on ``completion`` and the end-of-turn token after it."""
+    return len(tokenizer(completion, add_special_tokens=False)["input_ids"]) + 1
+
+
+def tokenizer_data(tokenizer: PreTrainedTokenizerBase) -> FormatTokens:
+    """lm-format-enforcer's view of ``tokenizer`` and the budget that always holds a completion,
+    so the per-token guard is needed only below it. A regular token whose text is the same
+    after any other (a byte-level BPE's whole-character tokens, all of Qwen's ASCII ones) is
+    marked a new word, so the enforcer reads its text as is instead of decoding the tokens
+    since the last such token at every step."""
     special = set(tokenizer.all_special_ids)
-    regular = [(i, tokenizer.decode([i]), False) for i in range(len(tokenizer)) if i not in special]
-    return TokenEnforcerTokenizerData(regular, tokenizer.decode, tokenizer.eos_token_id, False, len(tokenizer))
+    ids = [i for i in range(len(tokenizer)) if i not in special]
+    texts = tokenizer.batch_decode([[i] for i in ids])
+    probe = tokenizer("x", add_special_tokens=False)["input_ids"]
+    after_probe = tokenizer.batch_decode([[*probe, i] for i in ids])
+    head = tokenizer.decode(probe)
+    regular = [
+        (i, text, "\ufffd" not in text and joined == head + text) for i, text, joined in zip(ids, texts, after_probe)
+    ]
+    enforcer = TokenEnforcerTokenizerData(regular, tokenizer.decode, tokenizer.eos_token_id, False, len(tokenizer))
+    completions = {shortest_completion(prefix) or "" for prefix in prefix_states()}
+    return FormatTokens(enforcer, max(completion_tokens(tokenizer, c) for c in completions))
 
 
 class SixFieldConstraint(LogitsProcessor):
@@ -46,9 +76,10 @@ class SixFieldConstraint(LogitsProcessor):
     One instance per ``generate`` call; each row of the batch keeps its own forced tail.
     """
 
-    def __init__(self, tokenizer: PreTrainedTokenizerBase, data: TokenEnforcerTokenizerData, max_new_tokens: int):
+    def __init__(self, tokenizer: PreTrainedTokenizerBase, data: FormatTokens, max_new_tokens: int):
         self.tokenizer, self.max_new_tokens = tokenizer, max_new_tokens
-        self.enforcer = TokenEnforcer(data, format_parser())
+        self.longest_completion = data.longest_completion
+        self.enforcer = TokenEnforcer(data.enforcer, format_parser())
         self.start: int | None = None
         self.forced: dict[int, list[int]] = {}
         self.costs: dict[str, int] = {}  # completion -> its tokens: rows in one field share completions
@@ -65,7 +96,7 @@ class SixFieldConstraint(LogitsProcessor):
         if completion is None:
             raise TrainingError(f"constrained decoding left the format: {text!r}")
         if completion not in self.costs:
-            self.costs[completion] = len(self.tokenizer(completion, add_special_tokens=False)["input_ids"]) + 1
+            self.costs[completion] = completion_tokens(self.tokenizer, completion)
         return self.costs[completion]
 
     def _completion(self, text: str) -> list[int]:
@@ -85,7 +116,7 @@ class SixFieldConstraint(LogitsProcessor):
         if best == eos:
             return best
         left = self.max_new_tokens - len(generated) - 1
-        if self._cost(self.tokenizer.decode([*generated, best])) <= left:
+        if left >= self.longest_completion or self._cost(self.tokenizer.decode([*generated, best])) <= left:
             return best
         self.forced[row] = self._completion(self.tokenizer.decode(generated))
         return self.forced[row].pop(0)

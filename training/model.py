@@ -87,7 +87,7 @@ class StenoVLA3D(nn.Module):
         )
         self.report = ReportNet(spec.heads.memory_dim, spec.heads.report_hidden)
         self.shape = nn.Linear(spec.pointmap.embed_dim, len(OPENING_SHAPE_CLASSES)) if geometry else None
-        self._constraint_data = None  # the tokenizer's prefix tree for constrained decoding, built on first use
+        self._constraint_data = None  # the tokenizer's FormatTokens for constrained decoding, built on first use
 
     @classmethod
     def wrap(
@@ -136,8 +136,22 @@ class StenoVLA3D(nn.Module):
         return cls.wrap(base, AutoProcessor.from_pretrained(path), encoder, spec, adapter, trainable)
 
     @property
+    def merged(self) -> bool:
+        """LoRA folded into the backbone's weights (:meth:`merge_lora`): an inference-only model."""
+        return not isinstance(self.backbone, PeftModel)
+
+    @property
     def causal_lm(self) -> Qwen3VLForConditionalGeneration:
-        return self.backbone.base_model.model
+        return self.backbone if self.merged else self.backbone.base_model.model
+
+    def merge_lora(self) -> StenoVLA3D:
+        """Fold the LoRA adapters into the weights they adapt (peft's ``merge_and_unload``) for
+        inference: the same outputs up to float rounding without the adapters' extra matmuls
+        and wrappers per layer (about 15 % of a decision of the tiny model). A merged model
+        cannot be trained on or saved as a checkpoint."""
+        if not self.merged:
+            self.backbone = self.backbone.merge_and_unload()
+        return self
 
     def new_modules(self) -> dict[str, nn.Module]:
         """The modules trained at ``lr_other`` (LoRA aside), those the ablation keeps: saved in every checkpoint."""

@@ -42,13 +42,14 @@ class StenoVLAPolicy:
 
     @classmethod
     def from_checkpoint(cls, directory: Path, train: TrainParams | None = None) -> StenoVLAPolicy:
-        """The model saved by a training stage in ``directory``, on ``train.device``, decoding by ``train.decode``.
+        """The model saved by a training stage in ``directory``, on ``train.device``, decoding by
+        ``train.decode``, with its LoRA merged into the backbone (inference only).
 
         Without ``train``: the defaults of ``TrainParams`` (device auto, greedy, constrained, 192 new tokens, KV cache).
         """
         train = train if train is not None else TrainParams()
         model = load_checkpoint(directory, device=resolve_device(train.device))
-        return cls(model, train.decode)
+        return cls(model.merge_lora(), train.decode)
 
     @property
     def history(self) -> int:

@@ -163,6 +163,24 @@ def shortest_completion(prefix: str) -> str | None:
     return None if rest else "".join(completion)
 
 
+def prefix_states() -> list[str]:
+    """One prefix for every place a prefix of a well-formed output can stop: each character of
+    the fixed text, each prefix of each vocabulary value, the reasoning (whose content never
+    changes what completes it). Their ``shortest_completion``s are all the completions there are."""
+    states, before = [], ""
+    for piece in output_pieces():
+        if piece is None:
+            states.append(before)
+        elif isinstance(piece, tuple):
+            states.extend(before + value[:j] for value in piece for j in range(len(value) + 1))
+            before += piece[0]
+            continue
+        else:
+            states.extend(before + piece[:j] for j in range(len(piece)))
+            before += piece
+    return states
+
+
 def normalised(text: str) -> str:
     """The Semantic score's comparison form: all whitespace removed."""
     return "".join(text.split())
