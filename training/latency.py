@@ -65,7 +65,8 @@ def synthetic_observation(params: Params, history: int) -> Observation:
 
 
 def full_size_policy(params: Params, device: torch.device, dtype: str) -> StenoVLAPolicy:
-    """The 2B architecture with random weights (processor from ``train.backbone.checkpoint``), LoRA and heads."""
+    """The 2B architecture with random weights (processor from ``train.backbone.checkpoint``), LoRA
+    (merged, as in a policy loaded from a checkpoint) and heads."""
     p = params.train
     processor = AutoProcessor.from_pretrained(p.backbone.checkpoint)
     base = random_backbone(p.full_size, processor.tokenizer, p.seed, DTYPES[dtype], device)
@@ -79,7 +80,7 @@ def full_size_policy(params: Params, device: torch.device, dtype: str) -> StenoV
         ablation=p.ablation,
     )
     model = StenoVLA3D.wrap(base, processor, PointMapEncoder(p.pointmap), spec).to(device)
-    return StenoVLAPolicy(model, p.decode)
+    return StenoVLAPolicy(model.merge_lora(), p.decode)  # as a policy from a checkpoint decides
 
 
 def time_decisions(policy: StenoVLAPolicy, observation: Observation, decisions: int, use_cache: bool) -> Timing:
