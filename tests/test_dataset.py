@@ -205,6 +205,18 @@ def test_frame_cache_is_built_once_and_read_by_the_loader_workers(built, tmp_pat
     assert [p.name for p in tmp_path.iterdir()] == [path.name], "no temporary file is left"
 
 
+def test_building_the_frame_cache_leaves_the_global_rng_alone(built, tmp_path):
+    """A training run that builds the cache draws the same random numbers as one that finds it."""
+    root = built / "data/endocausal"
+    torch.manual_seed(7)
+    EndoCausalDataset(root, "train", history=1, image_size=(32, 64), frame_cache=tmp_path)
+    after_build = torch.rand(4)
+    torch.manual_seed(7)
+    EndoCausalDataset(root, "train", history=1, image_size=(32, 64), frame_cache=tmp_path)
+    assert torch.equal(torch.rand(4), after_build)
+    assert len(list(tmp_path.glob("frames-train-*.npy"))) == 1
+
+
 def test_bench_loader_times_both_paths_on_training_batches(built, tmp_path):
     """The benchmark runs and reports both paths and their ratio (its timings are printed, never asserted)."""
     from schemas.vocab import Split

@@ -88,7 +88,12 @@ class FrameCache:
         with atomic_path(self.path) as tmp:
             out: np.ndarray | None = None
             start = 0
-            for frames in DataLoader(blocks, batch_size=None, num_workers=workers, collate_fn=_identity):
+            # its own generator: a loader draws its workers' base seed from the global RNG otherwise,
+            # and a training run that builds the cache would then train unlike one that finds it
+            loader = DataLoader(
+                blocks, batch_size=None, num_workers=workers, collate_fn=_identity, generator=torch.Generator()
+            )
+            for frames in loader:
                 if out is None:
                     shape = (len(keys), *frames.shape[1:])
                     out = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.uint8, shape=shape)
