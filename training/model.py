@@ -147,8 +147,8 @@ class StenoVLA3D(nn.Module):
     def merge_lora(self) -> StenoVLA3D:
         """Fold the LoRA adapters into the weights they adapt (peft's ``merge_and_unload``) for
         inference: the same outputs up to float rounding without the adapters' extra matmuls
-        and wrappers per layer (about 15 % of a decision of the tiny model). A merged model
-        cannot be trained on or saved as a checkpoint."""
+        and wrappers per layer (about 15 % of a decision of the tiny model). A merged model is
+        for inference: ``save_checkpoint`` refuses it, as its adapters are gone into the weights."""
         if not self.merged:
             self.backbone = self.backbone.merge_and_unload()
         return self
