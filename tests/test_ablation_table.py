@@ -74,10 +74,31 @@ def test_the_command_writes_the_table_and_names_a_bad_listing(tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text("{not json")
     with pytest.raises(ResultsError, match="bad.json: not the JSON of dvc exp show"):
-        write_ablation_table(bad.read_text(), str(bad), out)
+        write_ablation_table([(bad.read_text(), str(bad))], out)
     done = CliRunner().invoke(app, ["results-ablation", "--exp-show", str(bad), "--out", str(out)])
     assert done.exit_code == 1 and "bad.json" in done.output
     assert out.read_text() == ablation_table(_experiments()), "nothing overwritten"
+
+
+def test_listings_of_several_workspaces_are_gathered_into_one_table(tmp_path):
+    """Experiments run on two machines, each listed there by `dvc exp show --json`, make one table."""
+    first, second = _experiments(), _experiments()
+    here = {"no-reasoning", "no-persistent_memory"}
+    first[1]["experiments"] = [g for g in first[1]["experiments"] if g["revs"][0]["name"] in here]
+    second[1]["experiments"] = [g for g in second[1]["experiments"] if g["revs"][0]["name"] not in here]
+    paths = [tmp_path / "first.json", tmp_path / "second.json"]
+    for path, listing in zip(paths, (first, second), strict=True):
+        path.write_text(json.dumps(listing))
+    out = tmp_path / "table.md"
+    alone = CliRunner().invoke(app, ["results-ablation", "--exp-show", str(paths[0]), "--out", str(out)])
+    assert alone.exit_code == 0, alone.output
+    assert "| w/o temporal memory | not run |" in alone.output and "| w/o reasoning | -- | 75.0 |" in alone.output
+    args = ["results-ablation", "--exp-show", str(paths[0]), "--exp-show", str(paths[1]), "--out", str(out)]
+    both = CliRunner().invoke(app, args)
+    assert both.exit_code == 0, both.output
+    assert both.output == out.read_text() == ablation_table(_experiments())
+    missing = CliRunner().invoke(app, [*args[:3], "--exp-show", str(tmp_path / "gone.json"), "--out", str(out)])
+    assert missing.exit_code == 1 and "gone.json: no such file" in missing.output
 
 
 def test_the_endovla_baseline_of_a_run_is_its_row_with_three_switches_off():

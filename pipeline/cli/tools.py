@@ -138,7 +138,11 @@ def dvc_deps(
 
 @app.command("results-ablation", rich_help_panel=PANEL)
 def results_ablation(
-    exp_show: Path = typer.Option(None, help="what `dvc exp show --json` printed (default: run it here)"),
+    exp_show: list[Path] = typer.Option(
+        None,
+        help="what `dvc exp show --json` printed (default: run it here); repeat it to gather the "
+        "experiments of several workspaces or machines into one table",
+    ),
     out: Path = typer.Option(
         Path("reports/table_ablation_experiments.md"),
         help="the Markdown table (reports/table_ablation.md is the results stage's: the rows dvc repro ran)",
@@ -152,16 +156,17 @@ def results_ablation(
 
     from pipeline.stages.results import write_ablation_table
 
-    if exp_show is not None:
-        if not exp_show.is_file():
-            fail(f"--exp-show {exp_show}: no such file")
-        text, source = exp_show.read_text(), str(exp_show)
-    else:
+    listings = []
+    for path in exp_show or []:
+        if not path.is_file():
+            fail(f"--exp-show {path}: no such file")
+        listings.append((path.read_text(), str(path)))
+    if not listings:
         done = subprocess.run(["dvc", "exp", "show", "--json"], capture_output=True, text=True)
         if done.returncode:
             fail(f"dvc exp show --json failed: {done.stderr.strip()[-500:]}")
-        text, source = done.stdout, "dvc exp show --json"
-    typer.echo(write_ablation_table(text, source, out), nl=False)
+        listings.append((done.stdout, "dvc exp show --json"))
+    typer.echo(write_ablation_table(listings, out), nl=False)
 
 
 @app.command("loss-curves", rich_help_panel=PANEL)

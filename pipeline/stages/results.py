@@ -59,15 +59,20 @@ def _write(path: Path, text: str) -> None:
         tmp.write_text(text)
 
 
-def write_ablation_table(exp_show: str, source: str, out: Path) -> str:
-    """The ablation table of the experiments in ``exp_show`` (the text ``dvc exp show --json`` printed,
-    read from ``source``) written to ``out``; returns it."""
-    try:
-        experiments = json.loads(exp_show)
-    except json.JSONDecodeError as exc:
-        raise ResultsError(f"{source}: not the JSON of dvc exp show --json: {exc}") from exc
-    if not isinstance(experiments, list):
-        raise ResultsError(f"{source}: expected the list dvc exp show --json prints, got {type(experiments).__name__}")
+def write_ablation_table(listings: Sequence[tuple[str, str]], out: Path) -> str:
+    """The ablation table of the experiments in ``listings`` written to ``out``; returns it.
+
+    Each listing is (the text ``dvc exp show --json`` printed, where it was read from): several
+    listings, from other workspaces or machines, are read as one."""
+    experiments: list[Any] = []
+    for text, source in listings:
+        try:
+            listing = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ResultsError(f"{source}: not the JSON of dvc exp show --json: {exc}") from exc
+        if not isinstance(listing, list):
+            raise ResultsError(f"{source}: expected the list dvc exp show --json prints, got {type(listing).__name__}")
+        experiments += listing
     table = ablation_table(experiments)
     _write(out, table)
     return table
