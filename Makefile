@@ -12,10 +12,27 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 RUN    := PATH="$(CURDIR)/$(BIN):$$PATH"
 
-# pip keeps no cache of what it downloads: the locks pin every file, a rebuild downloads
-# again, and the cache of the four environments (LeRobot's CUDA torch alone is 3 GB of
-# wheels) would double their footprint on a CI disk.
+# Every environment installs with uv (a hash-pinned release in a venv of its own,
+# requirements/uv.lock) from the package sources pip is configured with
+# (requirements/uv_sources.py): the main lock in about a minute here, where pip took 3. uv
+# compiles the bytecode as pip does: with PYTHONDONTWRITEBYTECODE set (as on this machine)
+# nothing else would, and each stage would compile torch and transformers at every start.
+# uv unpacks each wheel once into a cache beside the environments (UV_CACHE, the same disk)
+# and hard-links its files into them, so the cache costs no second copy, and environments
+# that share wheels (DA3's torch is the main environment's) share the files. pip itself only
+# bootstraps uv and installs the project in editable mode, and keeps no cache.
 export PIP_NO_CACHE_DIR := 1
+UV_TOOLS   := $(VENV)/tools
+UV         := $(UV_TOOLS)/bin/uv
+UV_CACHE   := $(VENV)/uv-cache
+# The sources are read when a recipe runs (uv_sources.py asks pip). With hashes required, the
+# best match over all indexes (pip's own rule) cannot pick a file the lock did not pin.
+UV_INSTALL  = $(UV) pip install --quiet --require-hashes --index-strategy unsafe-best-match \
+	--compile-bytecode --link-mode hardlink --cache-dir $(UV_CACHE) $$($(PYTHON) requirements/uv_sources.py $(UV_TOOLS)/bin/pip)
+
+$(UV): requirements/uv.lock
+	$(PYTHON) -m venv $(UV_TOOLS)
+	$(UV_TOOLS)/bin/pip install --quiet --require-hashes -r requirements/uv.lock
 
 .PHONY: demo test test-fast slow-envs test-slow bench lock clean-env
 
@@ -25,8 +42,8 @@ $(BIN)/python:
 # The lock holds pip and the build backend too, so the editable install of the project itself
 # (no dependencies: the lock has them) downloads nothing unlocked. `pip check` fails when
 # pyproject.toml asks for a package that main.lock lacks, that is, when `make lock` was forgotten.
-$(STAMP): requirements/main.lock pyproject.toml | $(BIN)/python
-	$(BIN)/pip install --quiet --require-hashes -r requirements/main.lock
+$(STAMP): requirements/main.lock pyproject.toml $(UV) | $(BIN)/python
+	$(UV_INSTALL) --python $(BIN)/python -r requirements/main.lock
 	$(BIN)/pip install --quiet --no-deps --no-build-isolation -e .
 	$(BIN)/pip check
 	touch $(STAMP)
@@ -84,9 +101,9 @@ LS_STAMP := $(LS_VENV)/.installed
 .PHONY: labelstudio-env
 labelstudio-env: $(LS_STAMP)
 
-$(LS_STAMP): requirements/labelstudio.lock
+$(LS_STAMP): requirements/labelstudio.lock $(UV)
 	$(PYTHON) -m venv $(LS_VENV)
-	$(LS_VENV)/bin/pip install --quiet --require-hashes -r requirements/labelstudio.lock
+	$(UV_INSTALL) --python $(LS_VENV)/bin/python -r requirements/labelstudio.lock
 	$(LS_VENV)/bin/pip check
 	touch $(LS_STAMP)
 
@@ -104,8 +121,8 @@ chromium:
 ## Depth Anything 3 for the da3 point-map backend, in an environment of its own. Its declared
 ## pins conflict with ours, so depth-anything-3 and evo install without dependencies
 ## (da3-nodeps.lock) next to what they need (da3.lock); see da3.in. Its torch is the main
-## environment's (the same wheels, 5.5 GB with the CUDA libraries): util-linux's hardlink
-## makes the identical files one copy on disk, so the environment adds about 0.6 GB.
+## environment's (the same wheels, 5.5 GB with the CUDA libraries), hard-linked from the same
+## uv cache, so the identical files are one copy on disk and the environment adds about 0.6 GB.
 DA3_VENV  := .venv-da3
 DA3_STAMP := $(DA3_VENV)/.installed
 
@@ -114,22 +131,18 @@ da3-env: $(DA3_STAMP)
 
 $(DA3_STAMP): requirements/da3.lock requirements/da3-nodeps.lock | $(STAMP)
 	$(PYTHON) -m venv $(DA3_VENV)
-	$(DA3_VENV)/bin/pip install --quiet --require-hashes -r requirements/da3.lock
-	$(DA3_VENV)/bin/pip install --quiet --require-hashes --no-deps -r requirements/da3-nodeps.lock
-	hardlink --quiet --content $(VENV)/lib $(DA3_VENV)/lib
+	$(UV_INSTALL) --python $(DA3_VENV)/bin/python -r requirements/da3.lock
+	$(UV_INSTALL) --python $(DA3_VENV)/bin/python --no-deps -r requirements/da3-nodeps.lock
 	touch $(DA3_STAMP)
 
 ## LeRobot with its own pins, for the slow test that reads our LeRobot export with
 ## LeRobotDataset (tests/test_lerobot_reader.py), in an environment of its own (about 8 GB,
 ## 9 minutes to build here): LeRobot pins torch<2.11, which PyPI has only as the CUDA build
 ## (4.3 GB of the 8 are CUDA libraries); requirements/lerobot.in.
-## Disk: pip keeps every downloaded wheel until its run ends, so the CUDA stack (3 GB of
-## wheels) goes in one package at a time, each wheel deleted before the next arrives, and the
-## rest from the whole lock after it. With less than LR_FREE_MB free the environment is not
-## built, and says so: the LeRobot test then skips, instead of a full disk failing the run.
+## With less than LR_FREE_MB free the environment is not built, and says so: the LeRobot test
+## then skips, instead of a full disk failing the run.
 LR_VENV    := .venv-lerobot
 LR_STAMP   := $(LR_VENV)/.installed
-LR_CUDA    := $(shell grep -oE '^(nvidia-[a-z0-9-]+|torch|torchvision|triton|cuda-bindings)==' requirements/lerobot.lock | tr -d =)
 LR_FREE_MB := 12000
 
 .PHONY: lerobot-env
@@ -138,28 +151,19 @@ lerobot-env:
 	if [ -f $(LR_STAMP) ] || [ "$$free" -ge $(LR_FREE_MB) ]; then $(MAKE) --no-print-directory $(LR_STAMP); \
 	else echo "lerobot-env: NOT BUILT: $$free MB free, it needs about $(LR_FREE_MB) MB; tests/test_lerobot_reader.py skips"; fi
 
-$(LR_STAMP): requirements/lerobot.lock
+$(LR_STAMP): requirements/lerobot.lock $(UV)
 	$(PYTHON) -m venv $(LR_VENV)
-	for pkg in $(LR_CUDA); do \
-	  awk -v p="$$pkg==" '/^[^ #]/ {f = index($$0, p) == 1} f' requirements/lerobot.lock > $(LR_VENV)/one.lock && \
-	  $(LR_VENV)/bin/pip install --quiet --no-deps --require-hashes -r $(LR_VENV)/one.lock || exit 1; \
-	done
-	rm $(LR_VENV)/one.lock
-	$(LR_VENV)/bin/pip install --quiet --require-hashes -r requirements/lerobot.lock
+	$(UV_INSTALL) --python $(LR_VENV)/bin/python -r requirements/lerobot.lock
 	$(LR_VENV)/bin/pip check
 	touch $(LR_STAMP)
 
-## Re-resolve the locks from pyproject.toml and requirements/*.in (needs PyPI). uv, a pinned
-## release in a venv of its own, only resolves; pip installs.
-UV       := $(VENV)/tools/bin/uv
+## Re-resolve the locks from pyproject.toml and requirements/*.in (needs PyPI) with the
+## same uv that installs them.
 LOCK     := $(UV) pip compile --quiet --generate-hashes --python-version 3.11 \
 	--python-platform x86_64-manylinux_2_28 --custom-compile-command 'make lock' $(LOCK_ARGS)
 
-$(UV):
-	$(PYTHON) -m venv $(VENV)/tools
-	$(VENV)/tools/bin/pip install --quiet uv==0.13.15
-
 lock: $(UV)
+	$(LOCK) requirements/uv.in -o requirements/uv.lock
 	$(LOCK) pyproject.toml requirements/main.in --extra dev -o requirements/main.lock
 	$(LOCK) requirements/labelstudio.in -o requirements/labelstudio.lock
 	$(LOCK) requirements/da3.in -o requirements/da3.lock
