@@ -11,12 +11,8 @@ from transformers import Qwen3VLForConditionalGeneration
 from training.config import PointMapEncoderParams, TrainParams
 from training.fusion import GeometryFusion
 from training.memory import LESIONS, LesionMemory, MemoryState, ReportNet
-from training.pointmap_encoder import (
-    MaskedViewDecoder,
-    PointMapEncoder,
-    hidden_views,
-    masked_reconstruction_loss,
-)
+from training.pointmap_encoder import PointMapEncoder
+from training.pointmap_pretrain import MaskedViewDecoder, hidden_views, masked_reconstruction_loss
 from training.tiny_backbone import architecture_config, train_tokenizer
 
 

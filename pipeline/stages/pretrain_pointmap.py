@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from training.config import TrainParams
-from training.pointmap_encoder import pretrain_pointmap as pretrain
+from training.pointmap_pretrain import pretrain_pointmap as pretrain
 
 
 def pretrain_pointmap(data: Path, out: Path, metrics: Path, train: TrainParams) -> dict[str, float]:
