@@ -635,6 +635,7 @@ stages:
         - training/pointmap_encoder.py
         - training/policy.py
         - training/prompting.py
+        - training/spec.py
       params:
         - seed
         - sample.recordings
@@ -846,6 +847,7 @@ stages:
         - training/pointmap_encoder.py
         - training/prompting.py
         - training/recipe.py
+        - training/spec.py
         - training/train.py
       params:  # stage 2 reads its architecture from stage 1's checkpoint: the stage-1 keys re-run it through models/stage1
         - train.seed
@@ -944,6 +946,7 @@ stages:
         - training/pointmap_encoder.py
         - training/prompting.py
         - training/recipe.py
+        - training/spec.py
         - training/train.py
       params:  # stage 2 reads its architecture from stage 1's checkpoint: the stage-1 keys re-run it through models/stage1
         - train.seed
@@ -1035,6 +1038,7 @@ stages:
       - training/pointmap_encoder.py
       - training/policy.py
       - training/prompting.py
+      - training/spec.py
     params:
       - evaluate
       - train.device
@@ -1109,6 +1113,7 @@ stages:
       - training/pointmap_encoder.py
       - training/policy.py
       - training/prompting.py
+      - training/spec.py
     params:
       - evaluate
       - train.device
@@ -1229,6 +1234,7 @@ stages:
       - training/pointmap_encoder.py
       - training/policy.py
       - training/prompting.py
+      - training/spec.py
     params:
       - evaluate
     outs:
@@ -1301,6 +1307,7 @@ stages:
       - training/pointmap_encoder.py
       - training/policy.py
       - training/prompting.py
+      - training/spec.py
     params:
       - seed
       - sample.recordings
@@ -1389,6 +1396,7 @@ stages:
       - training/pointmap_encoder.py
       - training/policy.py
       - training/prompting.py
+      - training/spec.py
     params:
       - seed
       - sample.recordings
@@ -1508,6 +1516,7 @@ stages:
       - training/pointmap_encoder.py
       - training/policy.py
       - training/prompting.py
+      - training/spec.py
     params:
       - seed
       - executor

@@ -17,7 +17,7 @@ from schemas.records import Decision
 from schemas.tables import read_records
 from schemas.vocab import STEERING_ACTIONS, MotionAction
 from tests.project_copy import ROOT, copy_project, run, set_params
-from training.checkpoint import read_spec
+from training.spec import read_spec
 
 DAG = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
 STAGES = tuple(DAG)

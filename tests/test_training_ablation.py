@@ -16,13 +16,14 @@ from pipeline.runtime.policy import Observation
 from pipeline.stages.robot_trial import policy_spec, training_notes
 from schemas.vocab import OpeningShape, PolicyName, ReconstructionState
 from tests.tiny_vla import INSTRUCTION, build_tiny_vla, episode_chunks, synthetic_episode, tiny_params
-from training.checkpoint import read_spec, save_checkpoint
+from training.checkpoint import save_checkpoint
 from training.config import AblationParams, DecodeParams
 from training.memory import MemoryState
 from training.model import StenoVLA3D
 from training.pointmap_encoder import PointMapEncoder
 from training.policy import StenoVLAPolicy
 from training.prompting import IGNORE
+from training.spec import read_spec
 from training.train import chunk_losses, train_stage
 
 EPISODE = synthetic_episode("ep-a", 6, seed=1)

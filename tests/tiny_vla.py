@@ -16,8 +16,9 @@ from pipeline.rules.point_map_pack import MAP_SHAPE, VIEWS
 from schemas.vocab import MotionAction, NavigationState, OpeningShape, ReconstructionAction, ReconstructionState
 from training.chunks import Chunk, ChunkBuilder
 from training.config import BackboneParams, PointMapEncoderParams, PromptParams, TrainParams
-from training.model import ModelSpec, StenoVLA3D
+from training.model import StenoVLA3D
 from training.pointmap_encoder import PointMapEncoder
+from training.spec import ModelSpec
 from training.tiny_backbone import build_tiny_backbone
 
 INSTRUCTION = "Navigate the endoscope through the lumen."

@@ -23,10 +23,11 @@ from safetensors.torch import load_file, save_file
 
 from schemas.atomic import atomic_path
 from training.errors import TrainingError
-from training.model import ModelSpec, StenoVLA3D
+from training.model import StenoVLA3D
 from training.pointmap_encoder import PointMapEncoder
+from training.spec import CONFIG, ModelSpec, read_spec
 
-CONFIG, ADAPTER, MODULES, ENCODER = "config.json", "lora", "modules.safetensors", "pointmap_encoder.safetensors"
+ADAPTER, MODULES, ENCODER = "lora", "modules.safetensors", "pointmap_encoder.safetensors"
 BACKBONE = "backbone.safetensors"
 
 
@@ -51,10 +52,6 @@ def save_checkpoint(model: StenoVLA3D, directory: Path, notes: dict[str, Any] | 
             save_file(model.backbone_weights(), tmp / BACKBONE)
         (tmp / CONFIG).write_text(json.dumps(config, indent=2) + "\n")
     return directory
-
-
-def read_spec(directory: Path) -> ModelSpec:
-    return ModelSpec.model_validate(json.loads((directory / CONFIG).read_text())["spec"])
 
 
 def load_checkpoint(

@@ -24,9 +24,10 @@ from pipeline.runtime.policy import Observation
 from schemas.vocab import ReconstructionState
 from training.config import BackboneParams, PromptParams
 from training.device import DTYPES
-from training.model import ModelSpec, StenoVLA3D
+from training.model import StenoVLA3D
 from training.pointmap_encoder import PointMapEncoder
 from training.policy import StenoVLAPolicy
+from training.spec import ModelSpec
 from training.tiny_backbone import random_backbone
 
 

@@ -21,45 +21,20 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 from peft import LoraConfig, PeftModel, get_peft_model
-from pydantic import BaseModel, ConfigDict
 from torch import Tensor, nn
 from transformers import AutoProcessor, LogitsProcessorList, ProcessorMixin, Qwen3VLForConditionalGeneration
 
 from schemas.vocab import OPENING_SHAPE_CLASSES
-from training.config import (
-    AblationParams,
-    BackboneParams,
-    DecodeParams,
-    HeadParams,
-    LoraParams,
-    PointMapEncoderParams,
-    PromptParams,
-    RecipeName,
-)
+from training.config import DecodeParams
 from training.constrained import SixFieldConstraint, tokenizer_data
 from training.device import DTYPES
 from training.fusion import GeometryFusion
 from training.memory import LesionMemory, ReportNet
 from training.pointmap_encoder import PointMapEncoder, freeze
 from training.prompting import IGNORE, Encoded
+from training.spec import ModelSpec
 
 LORA_TARGETS = r".*language_model.*\.(q_proj|k_proj|v_proj|o_proj)"
-
-
-class ModelSpec(BaseModel):
-    """Everything needed to rebuild the model around a backbone directory (stored in each checkpoint)."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    backbone: BackboneParams
-    lora: LoraParams
-    prompt: PromptParams
-    pointmap: PointMapEncoderParams
-    heads: HeadParams
-    controller_state: bool
-    ablation: AblationParams = AblationParams()  # the full model for checkpoints written before the switches
-    recipe: RecipeName = "paper"  # train.recipe as resolved in stage 1 (training/recipe.py)
-    backbone_trained: bool = False  # every backbone weight trained (and stored in the checkpoint), not LoRA alone
 
 
 @dataclass(frozen=True)

@@ -40,17 +40,18 @@ from torch import Tensor
 from torch.utils.data import DataLoader
 
 from schemas.atomic import sha256_tree
-from training.checkpoint import load_checkpoint, read_spec, save_checkpoint
+from training.checkpoint import load_checkpoint, save_checkpoint
 from training.chunks import Chunk, ChunkBuilder, StageChunks, interleaved_steps, state_flips
 from training.config import LossWeightParams, RecipeParams, TrainParams
 from training.dataset import EndoCausalDataset
 from training.device import resolve_device, seed_everything
 from training.errors import TrainingError
 from training.memory import LESIONS, MemoryState
-from training.model import ModelSpec, StenoVLA3D
+from training.model import StenoVLA3D
 from training.pointmap_encoder import load_encoder
 from training.prompting import check_token_budget
 from training.recipe import resolve_recipe
+from training.spec import ModelSpec, read_spec
 
 LOSSES = ("lm", "lesion", "write", "report", "shape")
 

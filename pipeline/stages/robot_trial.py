@@ -50,6 +50,7 @@ from pipeline.runtime.sim_backend import FrameTruth, SimActuator, SimCamera
 from schemas.atomic import atomic_path
 from schemas.records import Intrinsics
 from schemas.vocab import TRAINED_POLICIES, PolicyName
+from training.spec import read_spec
 
 
 @dataclass(frozen=True)
@@ -70,8 +71,6 @@ def policy_spec(name: PolicyName, checkpoint: Path | None, params: Params) -> Po
     if checkpoint is None or not checkpoint.is_dir():
         raise TrialError(f"--policy {name} needs --checkpoint DIR of a trained checkpoint (got {checkpoint})")
     if name is PolicyName.ENDOVLA:
-        from training.checkpoint import read_spec  # torch and transformers only for a trained policy
-
         trained = read_spec(checkpoint).ablation
         if trained != params.train.endovla:
             raise TrialError(
@@ -300,8 +299,6 @@ def training_notes(policy: PolicySpec, params: Params) -> dict[str, Any]:
     None for a rule-based policy."""
     if policy.checkpoint is None:
         return {"recipe": None, "ablation": None, "point_maps": None}
-    from training.checkpoint import read_spec  # torch and transformers only for a trained policy
-
     spec = read_spec(policy.checkpoint)
     return {
         "recipe": spec.recipe,
