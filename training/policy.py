@@ -100,11 +100,13 @@ class StenoVLAPolicy:
     def decide(self, observation: Observation) -> PolicyDecision:
         return self.decide_batch({0: observation})[0]
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def decide_batch(self, observations: Mapping[int, Observation]) -> dict[int, PolicyDecision]:
         """One decision per slot (an episode's key), the prompts through the model as one batch;
         each slot keeps its own memory, zeros at its first decision after ``reset``. Greedy
-        decoding gives each row the text it gets alone (up to float rounding of the padded batch)."""
+        decoding gives each row the text it gets alone (up to float rounding of the padded batch).
+        Inference mode, not only no-grad: a decision never trains, and torch's per-operation
+        bookkeeping of the token-by-token decode took a fifth of its time on the CPU."""
         keys = list(observations)
         encoded, z_g, available = self.inputs([observations[key] for key in keys])
         out = self.model.decision_pass(encoded, z_g, available)
