@@ -277,7 +277,7 @@ train:                    # StenoVLA-3D (SPEC §4 Training; training/): endocaus
     embed_dim: 256        # z_g
     channels: [4, 8, 16, 32]      # one conv block each (C3D itself: [64, 128, 256, 512])
     pretrain:             # its own stage: masked point-map reconstruction, then frozen
-      epochs: 3
+      epochs: 1           # the demo's size; the learning experiment: 3
       batch_size: 8
       lr: 1.0e-3
       weight_decay: 0.01
@@ -318,7 +318,7 @@ train:                    # StenoVLA-3D (SPEC §4 Training; training/): endocaus
       lr_other: 1.0e-3
       warmup_steps: 20    # linear warm-up, then the schedule to the stage's last step
       schedule: constant  # cosine: the rate has decayed before the image is read
-      stage1_epochs: 3
+      stage1_epochs: 1    # the demo's size ([3/7]: make demo in 10 minutes); the learning experiment: 3
       stage2_epochs: 1
       open_episodes: 64   # one episode at a time, or all in step, leaves the image unread (README "StenoVLA-3D training")
       episodes_per_step: 4

@@ -54,9 +54,9 @@ class PromptParams(Section):
 
 
 class PointMapPretrainParams(Section):
-    """f_psi's own stage: masked point-map reconstruction (training/pointmap_encoder.py)."""
+    """f_psi's own stage: masked point-map reconstruction (training/pointmap_pretrain.py)."""
 
-    epochs: int = Field(3, ge=1)
+    epochs: int = Field(1, ge=1)
     batch_size: int = Field(8, ge=1)
     lr: float = Field(1e-3, gt=0)
     weight_decay: float = Field(0.01, ge=0)
@@ -156,7 +156,7 @@ class RecipesParams(Section):
         lr_other=1e-3,
         warmup_steps=20,
         schedule="constant",
-        stage1_epochs=3,
+        stage1_epochs=1,
         stage2_epochs=1,
         memory_trains_backbone=False,
         stage2_lr_scale=0.1,
