@@ -11,6 +11,10 @@ For each shift of ``zero_shot.shifts`` (pipeline/phantom/shifts.py):
   Every shift's trials run in one set, in lockstep groups across shifts, so a StenoVLA-3D
   decides them in batches as the robot-trial stage does.
 
+The trial groups and the shifts' open loops are the jobs of one parallel map (``executor``):
+each worker loads the policy once, and a shift's re-simulation runs in its worker, one
+recording after another, beside the trials instead of before them.
+
 Outputs (OUT replaced in one rename)::
 
     OUT/<shift>/evaluation/  the open-loop predictions, confusion and per-state accuracy
@@ -22,6 +26,7 @@ Outputs (OUT replaced in one rename)::
 
 from __future__ import annotations
 
+import functools
 import json
 import tempfile
 from dataclasses import replace
@@ -32,7 +37,8 @@ import cv2
 import numpy as np
 
 from pipeline.config import Params
-from pipeline.evaluation.trials import TrialError, seen_trials, trial_metrics
+from pipeline.core.executor import map_episodes
+from pipeline.evaluation.trials import TrialError, TrialSpec, seen_trials, trial_metrics
 from pipeline.evaluation.zero_shot_table import zero_shot_table
 from pipeline.phantom.camera import TipState
 from pipeline.phantom.episode import RecordingSpec, build_phantom, phantom_simulator
@@ -41,11 +47,11 @@ from pipeline.phantom.shifts import shifted_params
 from pipeline.runtime.policy import Policy
 from pipeline.stages.dataset_chain import simulated_dataset
 from pipeline.stages.evaluate import evaluate, write_evaluation
-from pipeline.stages.robot_trial import PolicySpec, load_policy, run_sim_trials, training_notes
+from pipeline.stages.robot_trial import PolicySpec, load_policy, sim_trials, training_notes, trial_groups
 from schemas.atomic import atomic_path
 from schemas.split import SplitAssignment
 from schemas.tables import read_records
-from schemas.vocab import PolicyName
+from schemas.vocab import DomainShift, PolicyName
 
 GRID_AHEAD_MM = 30.0  # the grid's view: this far before the stenosis, on the lumen axis
 
@@ -66,13 +72,6 @@ def shifted_recordings(dataset: Path, params: Params) -> list[RecordingSpec]:
     return [specs[r] for r in wanted]
 
 
-def _open_loop_policy(policy: PolicySpec, params: Params) -> Policy | None:
-    """The policy the recorded episodes are replayed through (the expert needs a live simulator: none)."""
-    if policy.name is PolicyName.EXPERT:
-        return None
-    return load_policy(policy, None, params, "open-loop")
-
-
 def _open_loop(policy: Policy, specs: list[RecordingSpec], shifted: Params, out: Path) -> dict[str, Any]:
     """Re-simulate ``specs`` under the shift, replay their episodes, write and return the scores."""
     split = shifted.evaluate.split
@@ -82,6 +81,18 @@ def _open_loop(policy: Policy, specs: list[RecordingSpec], shifted: Params, out:
         results = evaluate(policy, root, split, history, shifted.evaluate.lockstep, shifted.zero_shot.max_decisions)
         reasoning = policy.model.spec.ablation.reasoning if hasattr(policy, "model") else True
         return write_evaluation(results, out / "evaluation", out / "evaluation" / "metrics.json", reasoning)
+
+
+def _job(
+    job: DomainShift | list[TrialSpec], policy: PolicySpec, specs: list[RecordingSpec], params: Params, out_dir: Path
+) -> dict[str, Any] | list[dict[str, Any]]:
+    """One job of the stage, in a worker: a lockstep group of trials (their summaries), or a
+    shift's open loop (its scores), re-simulated in this process alone (the workers are busy)."""
+    if isinstance(job, list):
+        return sim_trials(job, policy, params, out_dir)
+    shifted = shifted_params(params, job)
+    alone = shifted.model_copy(update={"executor": shifted.executor.model_copy(update={"workers": 1})})
+    return _open_loop(load_policy(policy, None, params, "open-loop"), specs, alone, out_dir / job.value)
 
 
 def _trials_params(params: Params) -> Params:
@@ -94,20 +105,18 @@ def zero_shot(
 ) -> dict:
     """Every shift's open-loop scores and trials; writes OUT, TABLE and METRICS (each atomically)."""
     specs = shifted_recordings(dataset, params)
-    open_loop_policy = _open_loop_policy(policy, params)
     shifts, seen = params.zero_shot.shifts, seen_trials(_trials_params(params))
     trials = [replace(t, shift=shift) for shift in shifts for t in seen]
+    groups = trial_groups(trials, policy, params)
+    open_loops = [] if policy.name is PolicyName.EXPERT else shifts  # the expert needs a live simulator
     recipe = training_notes(policy, params)["recipe"]
     metrics: dict[str, Any] = {"policy": policy.name.value, "recipe": recipe, "shifts": {}}
     with atomic_path(out_dir) as tmp:
         tmp.mkdir(parents=True)
-        loops = {
-            shift: _open_loop(open_loop_policy, specs, shifted_params(params, shift), tmp / shift.value)
-            if open_loop_policy
-            else None
-            for shift in shifts
-        }
-        summaries = run_sim_trials(trials, policy, params, tmp, desc="zero-shot trials")
+        run = functools.partial(_job, policy=policy, specs=specs, params=params, out_dir=tmp)
+        done = list(map_episodes(run, [*groups, *open_loops], params.executor, desc="zero-shot"))
+        summaries = [summary for group in done[: len(groups)] for summary in group]
+        loops = {shift: None for shift in shifts} | dict(zip(open_loops, done[len(groups) :]))
         for shift in shifts:
             loop = loops[shift]
             row = trial_metrics(policy.name, [s for t, s in zip(trials, summaries) if t.shift is shift], loop)
