@@ -411,5 +411,5 @@ zero_shot:                # endocausal zero-shot: the policy, unchanged, on the 
 robot_trial:              # endocausal robot-trial --backend sim: closed-loop trials in the phantom simulator
   seed: 20261212          # draws each trial's motion seed (drift, noise), the unseen phantoms and the random policy's moves
   trials_per_procedure: 1 # seen trials per organ, on the sample's phantoms from their entrance pose (Table I; the demo's size); the paper's protocol is 36
-  unseen_trials_per_procedure: 1  # per organ, on phantoms the sample never used (generalisation, reported apart; the demo's size)
+  unseen_trials_per_procedure: 0  # per organ, on phantoms the sample never used (generalisation, reported apart); the demo runs none, for its 10 minutes
   lockstep: 16            # StenoVLA-3D trials side by side per process, each round's decisions in one batch (1: one at a time)

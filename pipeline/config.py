@@ -422,7 +422,7 @@ class RobotTrialParams(Section):
         1, ge=1, description="seen trials per organ, on the sample's phantoms (Table I); the paper's protocol is 36"
     )
     unseen_trials_per_procedure: int = Field(
-        1, ge=0, description="trials per organ on phantoms the sample never used (generalisation, reported apart)"
+        0, ge=0, description="trials per organ on phantoms the sample never used (generalisation, reported apart)"
     )
     lockstep: int = Field(
         16, ge=1, description="StenoVLA-3D trials run side by side in one process, each round's decisions in one batch"

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import asdict
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -332,12 +333,16 @@ def _decisions(log: dict) -> list[dict]:
 
 @pytest.mark.slow
 def test_robot_trial_cli_writes_logs_videos_table_and_metrics(tmp_path):
-    out, metrics = tmp_path / "expert", tmp_path / "metrics.json"
-    args = ["robot-trial", "--policy", "expert", "--backend", "sim", "--out", str(out), "--metrics", str(metrics)]
-    done = CliRunner().invoke(app, args)
+    """The demo's params with one unseen trial per procedure (the demo runs none)."""
+    out, metrics, params = tmp_path / "expert", tmp_path / "metrics.json", tmp_path / "params.yaml"
+    text = Path("params.yaml").read_text()
+    params.write_text(text.replace("unseen_trials_per_procedure: 0 ", "unseen_trials_per_procedure: 1 ", 1))
+    n = load_params(params).robot_trial
+    assert n.unseen_trials_per_procedure == 1
+    args = ["robot-trial", "--policy", "expert", "--backend", "sim", "--params", str(params)]
+    done = CliRunner().invoke(app, [*args, "--out", str(out), "--metrics", str(metrics)])
     assert done.exit_code == 0, done.output
     m = json.loads(metrics.read_text())
-    n = load_params("params.yaml").robot_trial
     assert m["policy"] == "expert" and m["seen"]["trials_per_procedure"] == n.trials_per_procedure
     assert m["unseen"]["trials_per_procedure"] == n.unseen_trials_per_procedure
     assert m["seen"]["success"] == m["unseen"]["success"] == {"esophagus": 100.0, "colon": 100.0}
