@@ -137,7 +137,7 @@ $(DA3_STAMP): requirements/da3.lock requirements/da3-nodeps.lock | $(STAMP)
 
 ## LeRobot with its own pins, for the slow test that reads our LeRobot export with
 ## LeRobotDataset (tests/test_lerobot_reader.py), in an environment of its own (about 8 GB,
-## 9 minutes to build here): LeRobot pins torch<2.11, which PyPI has only as the CUDA build
+## half a minute to build here with uv, 9 with pip): LeRobot pins torch<2.11, which PyPI has only as the CUDA build
 ## (4.3 GB of the 8 are CUDA libraries); requirements/lerobot.in.
 ## With less than LR_FREE_MB free the environment is not built, and says so: the LeRobot test
 ## then skips, instead of a full disk failing the run.
