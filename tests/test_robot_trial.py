@@ -361,7 +361,7 @@ def test_robot_trial_cli_refuses_what_cannot_run():
 def test_stenovla_trials_in_lockstep_decide_as_they_do_one_at_a_time(tmp_path):
     """Two trials (one per organ) side by side, their decisions batched through the tiny
     StenoVLA-3D, give each trial the decisions it gets alone."""
-    params = _short(_small(load_params("params.yaml")), 5)
+    params = _short(_small(_with(load_params("params.yaml"), unseen_trials_per_procedure=1)), 5)
     decode = params.train.decode.model_copy(update={"max_new_tokens": 64})
     params = params.model_copy(update={"train": params.train.model_copy(update={"decode": decode})})
     model = build_tiny_vla(tmp_path / "vla", tiny_params(), [synthetic_episode("ep", 6, seed=1)])
