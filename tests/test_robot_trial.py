@@ -4,8 +4,8 @@ failure causes, the expert and the reference policies in the simulated closed lo
 from __future__ import annotations
 
 import json
+import shutil
 from dataclasses import asdict
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -49,6 +49,7 @@ from schemas.vocab import (
     SafetyConstraint,
     TargetSource,
 )
+from tests.project_copy import set_params
 from tests.tiny_vla import build_tiny_vla, synthetic_episode, tiny_params
 from training.checkpoint import save_checkpoint
 
@@ -335,8 +336,8 @@ def _decisions(log: dict) -> list[dict]:
 def test_robot_trial_cli_writes_logs_videos_table_and_metrics(tmp_path):
     """The demo's params with one unseen trial per procedure (the demo runs none)."""
     out, metrics, params = tmp_path / "expert", tmp_path / "metrics.json", tmp_path / "params.yaml"
-    text = Path("params.yaml").read_text()
-    params.write_text(text.replace("unseen_trials_per_procedure: 0 ", "unseen_trials_per_procedure: 1 ", 1))
+    shutil.copy("params.yaml", params)
+    set_params(tmp_path, robot_trial={"unseen_trials_per_procedure": 1})
     n = load_params(params).robot_trial
     assert n.unseen_trials_per_procedure == 1
     args = ["robot-trial", "--policy", "expert", "--backend", "sim", "--params", str(params)]
